@@ -1,0 +1,1 @@
+"""wsweep: the command line and the pieces the coordinator and workers share."""

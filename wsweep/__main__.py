@@ -1,0 +1,5 @@
+import sys
+
+from wsweep.cli import main
+
+sys.exit(main())

@@ -1,0 +1,50 @@
+"""The ``wsweep`` command: a thin shell over library calls.
+
+Each subcommand lives in its own module ``wsweep.cmd_<name>`` with two functions:
+``add_parser(subparsers)`` declares it (help text with an example) and
+``run(args) -> int`` carries it out.  Bad input raises :class:`wcore.job.JobError`
+(or :class:`wsweep.cli.UsageError`), which ``main`` prints and turns into exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from wcore.job import JobError
+
+#: The subcommands, in the order ``wsweep --help`` lists them.
+COMMANDS = ("train",)
+
+
+class UsageError(Exception):
+    """The command line asks for something that cannot be done; exit status 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="wsweep",
+        description="Distributed sweeps of W-learning robots (Humphrys, 'Towards self-organising action selection').",
+        epilog="Run 'wsweep COMMAND --help' for a command's options and an example.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in COMMANDS:
+        importlib.import_module(f"wsweep.cmd_{name}").add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except (JobError, UsageError) as exc:
+        print(f"wsweep {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"wsweep {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
