@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -203,7 +205,7 @@ def test_breed_keeps_size_puts_elites_first_unchanged_and_respects_bounds():
 )
 def test_breed_is_deterministic_given_the_rng_state(overrides):
     config, pop, fit = _generation()
-    config = GAConfig(**{**config.to_dict(), **overrides})
+    config = dataclasses.replace(config, **overrides)
     before = (list(pop), list(fit))
     a = breed(pop, fit, config, PAPER_GENES, np.random.default_rng(11))
     assert (pop, fit) == before  # pure: the inputs are untouched
@@ -313,7 +315,13 @@ def test_config_defaults_and_round_trip():
         "uniform",
         "gaussian",
     )
+    assert config.genes == PAPER_GENES and config.max_evaluations == 200
+    assert config.to_dict()["genes"] == {f"r{i}": [0.0, 2.0] for i in range(1, 7)}
     assert GAConfig.from_dict(config.to_dict()) == config
+    custom = GAConfig.from_dict({"genes": {"r1": [0, 1], "r3": [0.5, 2]}, "population": 4})
+    assert custom.genes == (Gene("r1", 0.0, 1.0), Gene("r3", 0.5, 2.0))
+    pop = initial_population(custom, None, generation_rng(0, 0))  # None: the config's genes
+    assert all(len(g) == 2 and 0 <= g[0] <= 1 and 0.5 <= g[1] <= 2 for g in pop)
     assert GAConfig.from_dict(None) == config
     assert GAConfig.from_dict({"cx_prob": 1}).cx_prob == 1.0 and isinstance(
         GAConfig.from_dict({"cx_prob": 1}).cx_prob, float
@@ -343,6 +351,9 @@ def test_config_defaults_and_round_trip():
         ({"blend_alpha": -0.5}, "ga.blend_alpha", "-0.5"),
         ({"decimals": 13}, "ga.decimals", "13"),
         ({"seed": -1}, "ga.seed", "-1"),
+        ({"genes": {"r1": [2, 0]}}, "ga.genes.r1", "[2, 0]"),
+        ({"genes": {"r1": [0, 2], "r2": [0, None]}}, "ga.genes.r2[1]", "None"),
+        ({"genes": [["r1", 0, 2]]}, "ga.genes", "must be a mapping"),
     ],
 )
 def test_config_errors_name_the_field_and_value(data, field, value):

@@ -1,8 +1,8 @@
 """The genetic algorithm of paper 4.3: evolve a collection's rewards.
 
 A *genome* is a plain tuple of floats, one per :class:`Gene` (a named reward
-parameter with bounds ``[lo, hi]``; the paper evolves ``r1 .. r6`` in
-``[0, 2]``, :data:`PAPER_GENES`).  Its fitness is ``C_F*F - C_P*P`` from a job
+parameter with bounds ``[lo, hi]``; ``GAConfig.genes`` defaults to the paper's
+``r1 .. r6`` in ``[0, 2]``, :data:`PAPER_GENES`).  Its fitness is ``C_F*F - C_P*P`` from a job
 (SPEC 4); this module never runs one.  It is pure: every function takes its
 random generator as an argument and touches no disk, network or global state.
 
@@ -37,10 +37,12 @@ replaying history.
 
 **What changed.**  Elites, and children that neither crossover nor mutation
 touched, are exact copies of an evaluated parent: the same tuple of floats.
-If a caller evaluates a genome with seeds that depend only on the genome's
-place in the search (not on its generation or index), identical genomes have
-identical fitness, so it may cache fitness by genome value and evaluate only
-what is new (:func:`known_fitness`, and the reference loop :func:`evolve`).
+When every genome is evaluated with the same seeds (never seeds drawn from its
+generation or its index; the sweep's replicate ``k`` always uses
+``job_seed(seed, k)``), identical genomes have identical fitness, so a caller
+may cache fitness by genome value and evaluate only what is new
+(:func:`known_fitness`, and the reference loop :func:`evolve`).  With any
+other seeding policy, re-evaluate instead.
 """
 
 from __future__ import annotations
@@ -136,8 +138,10 @@ MUTATIONS = ("gaussian", "uniform_reset")
 
 @dataclass(frozen=True)
 class GAConfig:
-    """The GA's knobs (SPEC 4).  The paper gives none of them; these are written down."""
+    """The GA's knobs (SPEC 4).  The paper gives only the genes; the rest are written down here."""
 
+    genes: tuple[Gene, ...] = PAPER_GENES
+    """The genome: named reward parameters with bounds; in a mapping ``{r1: [0, 2], ...}``."""
     population: int = 20
     """Individuals per generation (>= 2)."""
     generations: int = 10
@@ -170,10 +174,19 @@ class GAConfig:
     """Seed of the search; generation g uses generation_rng(seed, g)."""
 
     def __post_init__(self) -> None:
-        _validate_config(dataclasses.asdict(self), "ga")
+        _validate_config(self._values(), "ga")
+
+    @property
+    def max_evaluations(self) -> int:
+        """Most genomes a search evaluates: population x generations (fewer when genomes repeat)."""
+        return self.population * self.generations
+
+    def _values(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """Plain values, genes as ``{name: [lo, hi]}``; ``from_dict`` reads them back."""
+        return {**self._values(), "genes": genes_to_dict(self.genes)}
 
     @classmethod
     def from_dict(cls, data: Any, path: str = "ga") -> GAConfig:
@@ -182,7 +195,9 @@ class GAConfig:
             data = {}
         names = {f.name for f in dataclasses.fields(cls)}
         d = dict(_as_mapping(data, path, names))
-        values = {**dataclasses.asdict(_DEFAULT), **d}
+        if "genes" in d:
+            d["genes"] = genes_from_dict(d["genes"], f"{path}.genes")
+        values = {**_DEFAULT._values(), **d}
         _validate_config(values, path)
         for f in dataclasses.fields(cls):
             if isinstance(getattr(_DEFAULT, f.name), float):
@@ -201,6 +216,12 @@ def _validate_config(v: Mapping[str, Any], path: str) -> None:
         if v[name] not in choices:
             raise JobError(f"{path}.{name}", f"unknown {name} {v[name]!r} (known: {', '.join(choices)})")
 
+    genes = v["genes"]
+    if not isinstance(genes, tuple) or not genes or not all(isinstance(g, Gene) for g in genes):
+        raise JobError(f"{path}.genes", f"must be a non-empty tuple of Gene, got {genes!r}")
+    names = [g.name for g in genes]
+    if len(set(names)) != len(names):
+        raise JobError(f"{path}.genes", f"names a gene twice: {names}")
     _check_int(f"{path}.population", v["population"], 2, 10**6)
     _check_int(f"{path}.generations", v["generations"], 1, 10**6)
     check_choice("selection", SELECTIONS)
@@ -350,8 +371,12 @@ def _operators(config: GAConfig) -> tuple[Callable, Callable, Callable]:
     return select, crossover, mutate
 
 
-def initial_population(config: GAConfig, genes: Sequence[Gene], rng: np.random.Generator) -> list[Genome]:
-    """Generation 0: ``config.population`` genomes drawn uniformly within the bounds, rounded."""
+def initial_population(config: GAConfig, genes: Sequence[Gene] | None, rng: np.random.Generator) -> list[Genome]:
+    """Generation 0: ``config.population`` genomes drawn uniformly within the bounds, rounded.
+
+    ``genes`` None means ``config.genes`` (so in every function taking ``config, genes``).
+    """
+    genes = config.genes if genes is None else genes
     lo, hi = bounds(genes)
     draws = lo + rng.random((config.population, len(genes))) * (hi - lo)
     return [round_genome(x, lo, hi, config.decimals) for x in draws]
@@ -361,7 +386,7 @@ def breed(
     population: Sequence[Sequence[float]],
     fitnesses: Sequence[float],
     config: GAConfig,
-    genes: Sequence[Gene],
+    genes: Sequence[Gene] | None,
     rng: np.random.Generator,
 ) -> list[Genome]:
     """The next generation, ``config.population`` genomes, from a complete evaluated one.
@@ -370,6 +395,7 @@ def breed(
     mutation, clipped and rounded.  Deterministic given ``rng``'s state; use
     ``generation_rng(config.seed, g)`` to breed generation ``g``.
     """
+    genes = config.genes if genes is None else genes
     if len(population) != len(fitnesses):
         raise ValueError(f"{len(population)} genomes but {len(fitnesses)} fitnesses")
     for x in population:
@@ -408,7 +434,7 @@ def known_fitness(
 
 def evolve(
     config: GAConfig,
-    genes: Sequence[Gene],
+    genes: Sequence[Gene] | None,
     evaluate: Callable[[list[Genome]], Sequence[float]],
     log: Callable[[int, list[Genome], list[float]], None] | None = None,
 ) -> list[tuple[list[Genome], list[float]]]:
