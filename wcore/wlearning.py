@@ -1,0 +1,187 @@
+"""W-learning, the readable reference (paper section 3; SPEC 2-3).
+
+A collection of selfish Q-learners shares one robot.  Each agent ``A_i`` sees its
+own projection ``s_i`` of the full state ``x``, earns its own reward ``r_i`` and
+keeps ``Q_i(s, a)`` and ``W_i(s)``.  A job runs three phases on one world:
+
+- **Q phase** (``q_steps``): the executed action is uniformly random
+  (``rng.below(9)``); every agent learns Q from it (eq. 2); no W is learnt.
+- **W phase** (``w_steps``): every agent suggests ``a_i = argmax_a Q_i(s_i, a)``;
+  the leader ``k = argmax_i W_i(s_i)`` is obeyed.  Then for every agent i in order:
+  the Q update (eq. 2) with the executed ``a_k``, and for ``i != k`` the W update
+  (eq. 3) with the Q values as they stand after it.  The leader's W is never
+  updated (paper 3.3).
+- **Test** (``test_steps``, or ``test_runs`` whole runs in runs mode, the first
+  one fresh): the leader is obeyed, nothing is learnt; food delivered and
+  predator encounters are counted.
+
+Tables: ``Q_i`` zero; ``W_i(s) = -0.001 * (1 - u)`` with ``u = rng.uniform()``,
+i.e. uniform in ``[-0.001, 0)``, drawn agent by agent, state by state, before the
+world is first laid.  Step sizes ``1 / n`` count the updates of the entry, this
+one included.  Ties in argmax go to the lowest action or agent index.
+
+Rewards (SPEC 2): the sum, in :data:`wcore.job.EVENTS` order, of the rewards of
+the fired events the agent names; its ``else`` reward when none of them fired.
+
+An agent's state index is the mixed-radix number of its senses in the order it
+lists them (``("i", "f")`` gives ``i*10 + f``).
+
+Choices where SPEC is silent
+- ``visits`` counts the state ``x`` sensed at step 1 of each Q and W phase step.
+- In runs mode the restarts count from the job's first step through the Q and
+  W phases; the test phase cuts the current run short and starts a fresh one.
+- The running max ``max_b Q_i(y, b)`` of eq. 3 is read after eq. 2 (it differs
+  from eq. 2's only when ``s_i(y) == s_i(x)``), as the paper's pseudo-code does.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from wcore.job import N_ACTIONS, N_FULL_STATES, SENSES, Agent, Job
+from wcore.rng import Rng
+from wcore.world import DELIVERED_FOOD, ENCOUNTERED_PREDATOR, EVENT_BIT, AntWorld, Senses
+
+
+@dataclass
+class Outcome:
+    """What an engine hands back: the raw counts and tables of one job."""
+
+    delivered: int
+    """Food delivered in the test phase."""
+    encounters: int
+    """Predator encounters in the test phase."""
+    visits: list[int]
+    """Times each full state was sensed in the Q and W phases."""
+    W: list[list[float]]
+    """Each agent's W table."""
+    Q: list[list[list[float]]]
+    """Each agent's Q table, [state][action]."""
+
+
+class StepSize:
+    """``alpha = 1 / n(index)``, ``n`` counting the updates of that entry, this one included."""
+
+    def __init__(self, size: int):
+        self.n = [0] * size
+
+    def __call__(self, index: int) -> float:
+        self.n[index] += 1
+        return 1.0 / self.n[index]
+
+
+def agent_state(agent: Agent, x: Senses) -> int:
+    """The agent's own state: its senses of ``x`` as a mixed-radix number, in listed order."""
+    s = 0
+    for sense in agent.senses:
+        s = s * SENSES[sense] + getattr(x, sense)
+    return s
+
+
+def agent_reward(agent: Agent, events: int) -> float:
+    """The agent's reward for an events mask (SPEC 2)."""
+    total, fired = 0.0, False
+    for event, reward in agent.rewards:
+        if events & EVENT_BIT[event]:
+            total += reward
+            fired = True
+    return total if fired else agent.else_reward
+
+
+def initial_w(rng: Rng) -> float:
+    """A W value uniform in [-0.001, 0)."""
+    return -0.001 * (1.0 - rng.uniform())
+
+
+class Learner:
+    """One agent of the collection: its Q and W tables with their step sizes."""
+
+    def __init__(self, agent: Agent, rng: Rng):
+        self.agent = agent
+        n = agent.n_states
+        self.q = [[0.0] * N_ACTIONS for _ in range(n)]
+        self.w = [initial_w(rng) for _ in range(n)]
+        self.alpha_q = StepSize(n * N_ACTIONS)
+        self.alpha_w = StepSize(n)
+        self.reward_of = [agent_reward(agent, events) for events in range(1 << len(EVENT_BIT))]
+        self.state_of = [agent_state(agent, Senses.from_index(x)) for x in range(N_FULL_STATES)]
+
+    def suggest(self, s: int) -> int:
+        """``argmax_a Q(s, a)``, ties to the lowest action."""
+        row = self.q[s]
+        return row.index(max(row))
+
+    def update_q(self, s: int, a: int, r: float, s2: int, gamma: float) -> None:
+        """Eq. 2: ``Q(x, a) := (1 - alpha_Q) Q(x, a) + alpha_Q (r + gamma max_b Q(y, b))``."""
+        alpha = self.alpha_q(s * N_ACTIONS + a)
+        self.q[s][a] = (1.0 - alpha) * self.q[s][a] + alpha * (r + gamma * max(self.q[s2]))
+
+    def update_w(self, s: int, a_i: int, r: float, s2: int, gamma: float) -> None:
+        """Eq. 3: ``W(x) := (1 - alpha_W) W(x) + alpha_W (Q(x, a_i) - (r + gamma max_b Q(y, b)))``."""
+        alpha = self.alpha_w(s)
+        self.w[s] = (1.0 - alpha) * self.w[s] + alpha * (self.q[s][a_i] - (r + gamma * max(self.q[s2])))
+
+
+def leader(learners: list[Learner], states: list[int]) -> int:
+    """``k = argmax_i W_i(s_i)``, ties to the lowest agent index."""
+    ws = [lr.w[s] for lr, s in zip(learners, states, strict=True)]
+    return ws.index(max(ws))
+
+
+#: Called after each test step with (world, leader, delivered so far, encounters so far).
+TestObserver = Callable[[AntWorld, int, int, int], None]
+
+
+def run(job: Job, observer: TestObserver | None = None) -> Outcome:
+    """Train and test the job's collection (Q phase, W phase, test) from its seed."""
+    rng = Rng(job.seed)
+    learners = [Learner(agent, rng) for agent in job.agents]
+    world = AntWorld(job.world, rng)
+    gamma = job.training.gamma
+    visits = [0] * N_FULL_STATES
+
+    for _ in range(job.training.q_steps):
+        world.begin_step()
+        x = world.sense()
+        visits[x.index] += 1
+        a = rng.below(N_ACTIONS)
+        events, y = world.step(x, a)
+        for lr in learners:
+            s, s2 = lr.state_of[x.index], lr.state_of[y.index]
+            lr.update_q(s, a, lr.reward_of[events], s2, gamma)
+
+    for _ in range(job.training.w_steps):
+        world.begin_step()
+        x = world.sense()
+        visits[x.index] += 1
+        states = [lr.state_of[x.index] for lr in learners]
+        suggested = [lr.suggest(s) for lr, s in zip(learners, states, strict=True)]
+        k = leader(learners, states)
+        events, y = world.step(x, suggested[k])
+        for i, lr in enumerate(learners):
+            s, s2, r = states[i], lr.state_of[y.index], lr.reward_of[events]
+            lr.update_q(s, suggested[k], r, s2, gamma)
+            if i != k:
+                lr.update_w(s, suggested[i], r, s2, gamma)
+
+    delivered, encounters = _test(job, world, learners, observer)
+    return Outcome(delivered, encounters, visits, [lr.w for lr in learners], [lr.q for lr in learners])
+
+
+def _test(job: Job, world: AntWorld, learners: list[Learner], observer: TestObserver | None) -> tuple[int, int]:
+    """The test phase: the leader obeyed, nothing learnt; return (delivered, encounters)."""
+    if job.world.run_steps is not None:
+        world.end_run()
+    delivered = encounters = 0
+    for _ in range(job.test_steps):
+        world.begin_step()
+        x = world.sense()
+        states = [lr.state_of[x.index] for lr in learners]
+        k = leader(learners, states)
+        events, _ = world.step(x, learners[k].suggest(states[k]))
+        delivered += bool(events & DELIVERED_FOOD)
+        encounters += bool(events & ENCOUNTERED_PREDATOR)
+        if observer is not None:
+            observer(world, k, delivered, encounters)
+    return delivered, encounters
