@@ -1,0 +1,123 @@
+"""Evaluation of one job: train, test, and report what the paper reports (SPEC 3).
+
+:func:`run_job` runs a job on an engine of its method (:mod:`wcore.selection`)
+and turns the raw outcome into a :class:`wcore.job.Result`:
+
+- ``F`` = food delivered per 100 test steps (runs mode: per run), ``P`` =
+  predator encounters likewise, ``fitness = c_f F - c_p P``;
+- ``owners``: for each full state ``x`` with ``n != 9`` the agent with the largest
+  ``W_i(s_i(x))`` (ties: lowest index), -1 where ``n == 9``; ``ownership``: each
+  agent's share of those states in percent;
+- ``visits``, ``W``, ``Q`` as the engine left them; timing and versions.
+
+:func:`trace_test` re-runs a job on the reference engine and records the first
+steps of its test phase, the same run that :func:`run_job` scores.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+import wcore
+from wcore.job import N_FULL_STATES, Job, JobError, Result
+from wcore.kernel import agent_tables
+from wcore.selection import engine_for
+from wcore.wlearning import run as run_reference
+from wcore.world import NONE, AntWorld
+
+
+def run_job(job: Job, engine: str = "kernel") -> Result:
+    """Train and test ``job`` on ``engine`` ("kernel" or "reference"); a pure function of the job."""
+    run = engine_for(job.training.method, engine)
+    start = time.perf_counter()
+    outcome = run(job)
+    seconds = time.perf_counter() - start
+    F, P = rates(job, outcome.delivered, outcome.encounters)
+    owners = owner_map(job, outcome.W)
+    steps = job.training.q_steps + job.training.w_steps + job.test_steps
+    return Result(
+        F=F,
+        P=P,
+        fitness=job.fitness.c_f * F - job.fitness.c_p * P,
+        delivered=outcome.delivered,
+        encounters=outcome.encounters,
+        ownership=shares(owners, len(job.agents)),
+        owners=owners,
+        visits=tuple(outcome.visits),
+        W=tuple(tuple(w) for w in outcome.W),
+        Q=tuple(tuple(tuple(row) for row in q) for q in outcome.Q),
+        seconds=seconds,
+        steps_per_second=steps / seconds if seconds > 0 else float("inf"),
+        code_version=wcore.__version__,
+        engine=engine,
+    )
+
+
+def rates(job: Job, delivered: int, encounters: int) -> tuple[float, float]:
+    """(F, P): per 100 test steps, or per run when the world runs in runs."""
+    if job.world.run_steps is None:
+        return 100 * delivered / job.test_steps, 100 * encounters / job.test_steps
+    return delivered / job.training.test_runs, encounters / job.training.test_runs
+
+
+def owner_map(job: Job, W: list[list[float]]) -> tuple[int, ...]:
+    """Owner of each full state: argmax_i W_i(s_i(x)) (ties: lowest index), -1 where n == 9."""
+    state_map = agent_tables(job).state_map
+    ws = np.array([np.asarray(w)[state_map[i]] for i, w in enumerate(W)])
+    owners = np.argmax(ws, axis=0)  # the first maximum: ties to the lowest index
+    n = np.arange(N_FULL_STATES) // 100 % 10
+    return tuple(int(o) for o in np.where(n == NONE, -1, owners))
+
+
+def shares(owners: tuple[int, ...], n_agents: int) -> tuple[float, ...]:
+    """Each agent's share of the owned states, in percent."""
+    counts = [0] * n_agents
+    for o in owners:
+        if o >= 0:
+            counts[o] += 1
+    total = sum(counts)
+    return tuple(100.0 * c / total for c in counts)
+
+
+@dataclass(frozen=True)
+class Frame:
+    """The world after one test step, and who moved the robot."""
+
+    robot: tuple[int, int]
+    carrying: bool
+    food: tuple[tuple[int, int] | None, ...]
+    """Each food slot's cell, None when empty."""
+    predators: tuple[tuple[int, int], ...]
+    leader: int
+    """Index of the agent whose action was executed."""
+    delivered: int
+    """Food delivered in the test so far."""
+    encounters: int
+    """Predator encounters in the test so far."""
+
+
+@dataclass(frozen=True)
+class Trace:
+    """The first steps of a job's test phase, for a replay."""
+
+    nest: tuple[int, int]
+    size: int
+    frames: tuple[Frame, ...]
+
+
+def trace_test(job: Job, steps: int) -> Trace:
+    """Re-run ``job`` (reference engine) and record the first ``steps`` steps of its test."""
+    if isinstance(steps, bool) or not isinstance(steps, int) or not 0 <= steps <= job.test_steps:
+        raise JobError("steps", f"must be an integer in [0, {job.test_steps}], got {steps!r}")
+    frames: list[Frame] = []
+
+    def record(world: AntWorld, leader: int, delivered: int, encounters: int) -> None:
+        if len(frames) < steps:
+            food, predators = tuple(world.food), tuple(world.predators)
+            frames.append(Frame(world.robot, world.carrying, food, predators, leader, delivered, encounters))
+
+    run_reference(job, observer=record)
+    return Trace(job.world.nest, job.world.size, tuple(frames))
