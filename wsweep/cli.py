@@ -15,7 +15,7 @@ import sys
 from wcore.job import JobError
 
 #: The subcommands, in the order ``wsweep --help`` lists them.
-COMMANDS = ("train",)
+COMMANDS = ("train", "run", "coordinator", "worker", "submit", "status", "results")
 
 
 class UsageError(Exception):

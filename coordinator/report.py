@@ -1,0 +1,103 @@
+"""A sweep's results as one plain document: the same from the store file and over Zenoh.
+
+Rows are aggregated per point: with replicates, F, P and fitness are the mean
+over the point's seeds, with the sample standard deviation beside them.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+from typing import Any
+
+from coordinator.store import Store
+from wcore.config import job_from_config
+from wcore.sweep import point_name
+
+#: How ``--rank`` orders rows: a sort key (smaller first) per criterion.
+RANKINGS = {
+    "F": lambda row: (-row["F"], row["P"]),  # best foragers: highest F
+    "P": lambda row: (row["P"], -row["F"]),  # best avoiders: lowest P, then highest F
+    "fitness": lambda row: (-row["fitness"], row["P"]),
+}
+
+
+def sweep_summary(store: Store, sweep: Any) -> dict[str, Any]:
+    """A sweep's identity, state and job counts (a GA's: also its generation and their number)."""
+    summary = {
+        "id": sweep["id"],
+        "name": sweep["name"],
+        "kind": sweep["kind"],
+        "state": sweep["state"],
+        "total": sweep["total"],
+        "counts": store.counts(sweep["id"]),
+        "created": sweep["created"],
+        "finished": sweep["finished"],
+    }
+    if sweep["kind"] == "ga":
+        summary["generation"] = store.current_generation(sweep["id"])
+        summary["generations"] = json.loads(sweep["config"])["ga"]["generations"]
+    return summary
+
+
+def sweep_report(store: Store, sweep: Any) -> dict[str, Any]:
+    """Everything ``wsweep results`` shows of one sweep, as JSON-ready data."""
+    config = json.loads(sweep["config"])
+    agents = [a.name for a in job_from_config({k: config[k] for k in ("agents", "rewards") if k in config}).agents]
+    by_point: dict[int, list[Any]] = {}
+    for row in store.result_rows(sweep["id"]):
+        by_point.setdefault(row["point"], []).append(row)
+    rows = [_aggregate(point, results) for point, results in sorted(by_point.items())]
+    generations = [
+        {
+            "generation": g["generation"],
+            "size": len(json.loads(g["population"])),
+            "best": g["best"],
+            "mean": g["mean"],
+            "complete": g["fitness"] is not None,
+        }
+        for g in store.generations(sweep["id"])
+    ]
+    failed = [
+        {"job_id": f["id"], "params": json.loads(f["params"]), "attempts": f["attempts"], "error": f["error"]}
+        for f in store.failed_jobs(sweep["id"])
+    ]
+    return {
+        "sweep": sweep_summary(store, sweep),
+        "agents": agents,
+        "varying": _varying(config),
+        "fitness_weights": config.get("fitness", {}),
+        "rows": rows,
+        "generations": generations,
+        "failed": failed,
+    }
+
+
+def ranked(rows: list[dict[str, Any]], by: str) -> list[dict[str, Any]]:
+    """Rows best first by ``by`` (F, P or fitness); ties keep the point order."""
+    return sorted(rows, key=RANKINGS[by])
+
+
+def _aggregate(point: int, results: list[Any]) -> dict[str, Any]:
+    params = json.loads(results[0]["params"])
+    row: dict[str, Any] = {
+        "point": point,
+        "name": point_name(params),
+        "params": params,
+        "n": len(results),
+        "seeds": [r["seed"] for r in results],
+        "job_ids": [r["job_id"] for r in results],
+    }
+    for key in ("F", "P", "fitness"):
+        values = [r[key] for r in results]
+        row[key] = statistics.fmean(values)
+        row[f"{key}_sd"] = statistics.stdev(values) if len(values) > 1 else 0.0
+    shares = [json.loads(r["ownership"]) for r in results]
+    row["ownership"] = [statistics.fmean(column) for column in zip(*shares)]
+    return row
+
+
+def _varying(config: dict[str, Any]) -> list[str]:
+    if config.get("kind") == "ga":
+        return [f"rewards.{name}" for name in config["ga"]["genes"]]
+    return list(config.get("grid", {}))

@@ -1,0 +1,346 @@
+"""The coordinator: one Zenoh session (router mode), the store, and the queues.
+
+Zenoh delivers queries and liveliness changes on its own threads; the
+callbacks only put them in :attr:`Coordinator.inbox`.  One thread — the one
+that calls :meth:`Coordinator.serve` — takes them out one at a time, handles
+each against the store, replies and finishes the query.  So the store has one
+writer, and each message is handled in one transaction.  Between messages the
+same thread ends lapsed leases and advances sweeps (:meth:`tick`).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import threading
+import time
+import traceback
+from collections.abc import Callable
+from typing import Any
+
+import zenoh
+
+from coordinator import ga_driver
+from coordinator.report import sweep_report, sweep_summary
+from coordinator.store import NewJob, Store
+from wcore.config import load_yaml
+from wcore.job import Job, JobError, Result
+from wcore.sweep import SweepConfig, parse_sweep
+from wsweep import protocol as p
+from wsweep.zconf import ZenohOptions
+
+log = logging.getLogger("wsweep.coordinator")
+
+#: Largest sweep config text accepted.
+MAX_CONFIG_TEXT = 1024 * 1024
+
+
+class Coordinator:
+    """Serves the protocol of :mod:`wsweep.protocol` from a store file."""
+
+    def __init__(self, db_path: str, zenoh_options: ZenohOptions, *, lease_seconds: float = 30.0,
+                 tick_seconds: float = 0.25, clock: Callable[[], float] = time.time):
+        self.db_path = db_path
+        self.zenoh_options = zenoh_options
+        self.lease_seconds = lease_seconds
+        self.tick_seconds = tick_seconds
+        self.clock = clock
+        self.inbox: queue.Queue = queue.Queue()
+        self.workers: set[str] = set()
+        self.stopping = threading.Event()
+        self.ready = threading.Event()
+        self.store: Store | None = None
+        self._handlers = {
+            p.KEY_LEASE: self._on_lease,
+            p.KEY_RENEW: self._on_renew,
+            p.KEY_RESULT: self._on_result,
+            p.KEY_RELEASE: self._on_release,
+            p.KEY_SUBMIT: self._on_submit,
+            p.KEY_STATUS: self._on_status,
+            p.KEY_RESULTS: self._on_results,
+            p.KEY_JOB: self._on_job,
+        }
+
+    def stop(self) -> None:
+        self.stopping.set()
+        self.inbox.put(None)
+
+    def serve(self) -> None:
+        """Open the store and the session, and serve until :meth:`stop`."""
+        self.store = Store(self.db_path, create=True)
+        try:
+            self._resume()
+            with zenoh.open(self.zenoh_options.to_config()) as session:
+                self.session = session
+                entities = [session.declare_queryable(key, self._enqueue_query(key)) for key in self._handlers]
+                entities.append(
+                    session.liveliness().declare_subscriber(f"{p.KEY_WORKERS}/*", self._on_liveliness, history=True)
+                )
+                self.wake_publisher = session.declare_publisher(
+                    p.KEY_WAKE, congestion_control=zenoh.CongestionControl.BLOCK
+                )
+                self.ready.set()
+                self._loop()
+                for entity in entities:
+                    entity.undeclare()
+                self._drain()
+        finally:
+            self.store.close()
+
+    # -- the loop -----------------------------------------------------------------
+
+    def _enqueue_query(self, key: str) -> Callable[[zenoh.Query], None]:
+        return lambda query: self.inbox.put((key, query))
+
+    def _on_liveliness(self, sample: zenoh.Sample) -> None:
+        self.inbox.put(("liveliness", sample))
+
+    def _loop(self) -> None:
+        next_tick = 0.0
+        while not self.stopping.is_set():
+            now = self.clock()
+            if now >= next_tick:
+                self.tick(now)
+                next_tick = now + self.tick_seconds
+            try:
+                item = self.inbox.get(timeout=max(0.0, next_tick - self.clock()))
+            except queue.Empty:
+                continue
+            if item is not None:
+                self._dispatch(*item)
+
+    def _drain(self) -> None:
+        """Finish every query still waiting, so no querier hangs on a stopped coordinator."""
+        while True:
+            try:
+                item = self.inbox.get_nowait()
+            except queue.Empty:
+                return
+            if item is not None and item[0] != "liveliness":
+                with item[1] as query:
+                    query.reply_err(p.encode({"error": "the coordinator is stopping"}))
+
+    def _dispatch(self, key: str, item: Any) -> None:
+        if key == "liveliness":
+            self._liveliness_changed(item)
+            return
+        with item as query:  # the context manager finishes the query, whatever happens
+            try:
+                message = p.decode(query.payload.to_bytes() if query.payload is not None else None, key)
+                reply = self._handlers[key](message)
+            except (p.ProtocolError, JobError) as exc:
+                self.store.count("rejected_messages")
+                log.warning("rejected %s: %s", key, exc)
+                query.reply_err(p.encode({"error": str(exc)}))
+                return
+            except Exception as exc:  # a bug or a store fault: tell the client, keep serving
+                log.error("error handling %s: %s", key, traceback.format_exc())
+                query.reply_err(p.encode({"error": f"coordinator error: {exc}"}))
+                return
+            query.reply(key, reply if isinstance(reply, bytes) else p.encode(reply))
+
+    def tick(self, now: float) -> None:
+        """Periodic work: end leases past their deadline, advance and finish sweeps."""
+        lapsed = self.store.lapse(expired_before=now, reason="lease timed out", now=now)
+        if lapsed:
+            log.info("%d lease(s) timed out; jobs back in the queue", len(lapsed))
+            self._wake()
+        self._advance_sweeps()
+
+    def _resume(self) -> None:
+        """On start: give leases held before a restart one full lease to be renewed."""
+        now = self.clock()
+        with self.store.transaction() as db:
+            db.execute("UPDATE jobs SET deadline = ? WHERE state = 'leased'", (now + self.lease_seconds,))
+        self._advance_sweeps()
+
+    def _advance_sweeps(self) -> None:
+        for sweep in self.store.running_sweeps():
+            if sweep["kind"] == "ga":
+                if ga_driver.advance(self.store, sweep, self.clock()):
+                    self._wake()
+            elif self.store.open_jobs(sweep["id"]) == 0:
+                with self.store.transaction():
+                    self.store.finish_sweep(sweep["id"], self.clock())
+                log.info("sweep %d (%s) finished", sweep["id"], sweep["name"])
+
+    def _wake(self) -> None:
+        self.wake_publisher.put(p.encode({}))
+
+    def _liveliness_changed(self, sample: zenoh.Sample) -> None:
+        worker = str(sample.key_expr).rsplit("/", 1)[-1]
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.workers.add(worker)
+            return
+        self.workers.discard(worker)
+        lapsed = self.store.lapse(worker=worker, reason=f"worker {worker} disappeared", now=self.clock())
+        if lapsed:
+            log.info("worker %s gone: %d job(s) back in the queue", worker, len(lapsed))
+            self._wake()
+
+    # -- worker messages ------------------------------------------------------------
+
+    def _on_lease(self, message: dict[str, Any]) -> bytes:
+        worker = p.get_str(message, "worker", "lease")
+        n = p.get_int(message, "max", "lease", 1, p.MAX_BATCH)
+        now = self.clock()
+        leases = self.store.lease(worker, n, self.lease_seconds, now)
+        retry_after = 0.0
+        if not leases:
+            ready = self.store.next_ready_time()
+            retry_after = 1.0 if ready is None else min(1.0, max(0.0, ready - now))
+        # The job specs are stored as JSON text: splice them in rather than parse and re-encode.
+        items = ",".join(
+            f'{{"lease":"{lease.lease}","job_id":{lease.job_id},"sweep_id":{lease.sweep_id},"job":{lease.spec}}}'
+            for lease in leases
+        )
+        return (
+            f'{{"v":{p.VERSION},"leases":[{items}],"lease_seconds":{self.lease_seconds},'
+            f'"retry_after":{retry_after}}}'
+        ).encode()
+
+    def _on_renew(self, message: dict[str, Any]) -> dict[str, Any]:
+        worker = p.get_str(message, "worker", "renew")
+        leases = _lease_ids(message, "renew")
+        return {"lost": self.store.renew(worker, leases, self.lease_seconds, self.clock())}
+
+    def _on_release(self, message: dict[str, Any]) -> dict[str, Any]:
+        worker = p.get_str(message, "worker", "release")
+        leases = _lease_ids(message, "release")
+        released = self.store.release(worker, leases, self.clock())
+        if released:
+            self._wake()
+        return {"released": released}
+
+    def _on_result(self, message: dict[str, Any]) -> dict[str, Any]:
+        worker = p.get_str(message, "worker", "result")
+        outcomes = [_check_outcome(o, k) for k, o in enumerate(p.get_list(message, "outcomes", "result"))]
+        acks = self.store.record_outcomes(worker, [o for o in outcomes if o is not None], self.clock())
+        answers, it = [], iter(acks)
+        for raw, outcome in zip(p.get_list(message, "outcomes", "result"), outcomes):
+            if outcome is None:
+                self.store.count("rejected_outcomes")
+                answers.append({"job_id": raw.get("job_id") if isinstance(raw, dict) else None, "status": "rejected"})
+            else:
+                answers.append({"job_id": outcome["job_id"], "status": next(it).value})
+        self._advance_sweeps()
+        return {"acks": answers}
+
+    # -- user messages ------------------------------------------------------------
+
+    def _on_submit(self, message: dict[str, Any]) -> dict[str, Any]:
+        text = p.get_str(message, "config", "submit", MAX_CONFIG_TEXT)
+        source = message.get("source") if isinstance(message.get("source"), str) else "config"
+        overrides = p.get_list(message, "overrides", "submit", 1000) if "overrides" in message else []
+        if not all(isinstance(o, str) for o in overrides):
+            raise p.ProtocolError("submit.overrides: expected a list of KEY=VALUE strings")
+        config = parse_sweep_text(text, source, overrides)
+        sweep_id = submit_sweep(self.store, config, text, self.clock())
+        self._wake()
+        log.info("sweep %d (%s): %d jobs", sweep_id, config.name, config.n_jobs)
+        return {"sweep_id": sweep_id, "jobs": config.n_jobs}
+
+    def _sweep(self, message: dict[str, Any], what: str) -> Any:
+        ref = p.get_sweep_ref(message, what)
+        sweep = self.store.sweep(ref if ref is not None else "latest")
+        if sweep is None:
+            raise JobError("sweep", "no sweeps yet" if ref in (None, "latest") else f"no sweep {ref!r} in the store")
+        return sweep
+
+    def _on_status(self, message: dict[str, Any]) -> dict[str, Any]:
+        ref = p.get_sweep_ref(message, "status")
+        sweeps = [self._sweep(message, "status")] if ref is not None else self.store.sweeps()
+        return status_document(self.store, sweeps, sorted(self.workers))
+
+    def _on_results(self, message: dict[str, Any]) -> dict[str, Any]:
+        return sweep_report(self.store, self._sweep(message, "results"))
+
+    def _on_job(self, message: dict[str, Any]) -> dict[str, Any]:
+        return job_document(self.store, p.get_int(message, "job_id", "job", 1))
+
+
+def parse_sweep_text(text: str, source: str, overrides: list[str]) -> SweepConfig:
+    """Parse and validate a sweep config's YAML text with ``--set`` overrides."""
+    from wcore.config import apply_overrides
+
+    data = load_yaml(text, source)
+    if not isinstance(data, dict):
+        raise JobError("", f"a sweep config must be a mapping, got {type(data).__name__}")
+    stem = source.rsplit("/", 1)[-1].removesuffix(".yaml").removesuffix(".yml")
+    return parse_sweep(apply_overrides(data, overrides), default_name=stem or "sweep")
+
+
+def submit_sweep(store: Store, config: SweepConfig, source: str, now: float) -> int:
+    """Store a validated sweep and its first jobs; returns its id."""
+    max_attempts = config.retries + 1
+    if config.kind == "ga":
+        return ga_driver.start(store, config, source, now)
+
+    def jobs():
+        for point, params in enumerate(config.grid_points()):
+            for replicate in range(config.replicates):
+                yield NewJob(point, replicate, params, config.job(params, replicate).to_dict())
+
+    return store.add_sweep(config.name, config.kind, config.to_dict(), source, config.n_jobs, jobs(), max_attempts, now)
+
+
+def status_document(store: Store, sweeps: list[Any], workers: list[str]) -> dict[str, Any]:
+    """What ``wsweep status`` shows: sweeps with counts and failed jobs, workers, counters."""
+    out = []
+    for sweep in sweeps:
+        summary = sweep_summary(store, sweep)
+        summary["failed_jobs"] = [
+            {"job_id": f["id"], "params": json.loads(f["params"]), "attempts": f["attempts"], "error": f["error"]}
+            for f in store.failed_jobs(sweep["id"])
+        ]
+        out.append(summary)
+    return {"sweeps": out, "workers": workers, "counters": store.counters()}
+
+
+def job_document(store: Store, job_id: int) -> dict[str, Any]:
+    row = store.job_detail(job_id)
+    if row is None:
+        raise JobError("job_id", f"no job {job_id} in the store")
+    return {
+        "job_id": row["id"],
+        "sweep_id": row["sweep_id"],
+        "params": json.loads(row["params"]),
+        "state": row["state"],
+        "error": row["error"],
+        "job": json.loads(row["spec"]),
+        "result": json.loads(row["body"]) if row["body"] is not None else None,
+    }
+
+
+def _lease_ids(message: dict[str, Any], what: str) -> list[str]:
+    return [p.get_str({"lease": lease}, "lease", f"{what}.leases[]") for lease in p.get_list(message, "leases", what)]
+
+
+def _check_outcome(raw: Any, k: int) -> dict[str, Any] | None:
+    """A validated outcome ``{lease, job_id, result|error}``, or None if it is malformed."""
+    what = f"result.outcomes[{k}]"
+    try:
+        if not isinstance(raw, dict):
+            raise p.ProtocolError(f"{what}: expected an object")
+        outcome = {"lease": p.get_str(raw, "lease", what), "job_id": p.get_int(raw, "job_id", what, 1)}
+        if ("result" in raw) == ("error" in raw):
+            raise p.ProtocolError(f"{what}: needs exactly one of 'result' and 'error'")
+        if "error" in raw:
+            outcome["error"] = p.get_str(raw, "error", what, p.MAX_ERROR_TEXT)
+        else:
+            result = Result.from_dict(raw["result"])
+            for name in ("F", "P", "fitness", "seconds"):
+                p.check_finite(getattr(result, name), f"{what}.result.{name}")
+            if len(result.owners) != 2000 or len(result.visits) != 2000 or len(result.W) != len(result.ownership):
+                raise p.ProtocolError(f"{what}.result: tables of the wrong shape")
+            outcome["result"] = result.to_dict()
+        return outcome
+    except (p.ProtocolError, JobError, TypeError, ValueError) as exc:
+        log.warning("rejected outcome: %s", exc)
+        return None
+
+
+def check_job(spec: Any) -> Job:
+    """A job spec as received by a worker, validated."""
+    return Job.from_dict(spec)

@@ -1,0 +1,506 @@
+"""The central store: sweeps, jobs, attempts, results and GA generations in SQLite.
+
+The store is the source of truth.  Every state change is one transaction
+(``BEGIN IMMEDIATE``), so a coordinator killed at any moment leaves either the
+state before a change or the state after it.  The file runs in WAL mode with
+``synchronous=FULL``: a result is durable on disk before it is acknowledged.
+Schema changes are numbered migrations recorded in ``meta.schema_version``; a
+store from a newer wsweep is refused, never written.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sqlite3
+import time
+import uuid
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+from coordinator.lifecycle import Ack, JobState, Outcome, compute_backoff
+
+#: Numbered schema migrations; the store's version is the number of those applied.
+MIGRATIONS: tuple[str, ...] = (
+    """
+    CREATE TABLE sweeps (
+        id        INTEGER PRIMARY KEY,
+        name      TEXT NOT NULL,
+        kind      TEXT NOT NULL,            -- grid | ga
+        config    TEXT NOT NULL,            -- the validated config, JSON
+        source    TEXT NOT NULL,            -- the YAML text as submitted
+        state     TEXT NOT NULL,            -- running | done
+        total     INTEGER NOT NULL,         -- jobs planned (GA: at most)
+        created   REAL NOT NULL,
+        finished  REAL
+    );
+    CREATE TABLE jobs (
+        id          INTEGER PRIMARY KEY,
+        sweep_id    INTEGER NOT NULL REFERENCES sweeps(id),
+        generation  INTEGER,                -- GA generation that first asked for it
+        point       INTEGER NOT NULL,       -- index of the point (GA: of the genome) in the sweep
+        replicate   INTEGER NOT NULL,
+        params      TEXT NOT NULL,          -- JSON: dotted path -> value
+        spec        TEXT NOT NULL,          -- the wcore Job, JSON
+        state       TEXT NOT NULL,          -- coordinator.lifecycle.JobState
+        attempts    INTEGER NOT NULL DEFAULT 0,
+        max_attempts INTEGER NOT NULL,
+        lease       TEXT,                   -- current lease id while leased
+        worker      TEXT,
+        deadline    REAL,
+        not_before  REAL NOT NULL DEFAULT 0,
+        error       TEXT,                   -- the last attempt's error
+        updated     REAL NOT NULL,
+        UNIQUE (sweep_id, point, replicate)
+    );
+    CREATE INDEX jobs_ready ON jobs (state, not_before, id);
+    CREATE INDEX jobs_sweep ON jobs (sweep_id, state);
+    CREATE INDEX jobs_worker ON jobs (worker) WHERE state = 'leased';
+    CREATE TABLE attempts (
+        lease     TEXT PRIMARY KEY,
+        job_id    INTEGER NOT NULL REFERENCES jobs(id),
+        worker    TEXT NOT NULL,
+        started   REAL NOT NULL,
+        ended     REAL,
+        outcome   TEXT NOT NULL,            -- coordinator.lifecycle.Outcome
+        error     TEXT
+    );
+    CREATE INDEX attempts_job ON attempts (job_id);
+    CREATE TABLE results (
+        job_id    INTEGER PRIMARY KEY REFERENCES jobs(id),
+        sweep_id  INTEGER NOT NULL REFERENCES sweeps(id),
+        F         REAL NOT NULL,
+        P         REAL NOT NULL,
+        fitness   REAL NOT NULL,
+        ownership TEXT NOT NULL,            -- JSON list of percentages
+        body      TEXT NOT NULL,            -- the wcore Result, JSON
+        worker    TEXT NOT NULL,
+        stored    REAL NOT NULL
+    );
+    CREATE INDEX results_sweep ON results (sweep_id);
+    CREATE TABLE generations (
+        sweep_id    INTEGER NOT NULL REFERENCES sweeps(id),
+        generation  INTEGER NOT NULL,
+        population  TEXT NOT NULL,          -- JSON list of genomes
+        points      TEXT NOT NULL,          -- JSON list: the point of each genome
+        fitness     TEXT,                   -- JSON list, once complete
+        best        REAL,
+        mean        REAL,
+        PRIMARY KEY (sweep_id, generation)
+    );
+    CREATE TABLE counters (
+        name   TEXT PRIMARY KEY,
+        value  INTEGER NOT NULL
+    );
+    """,
+)
+SCHEMA_VERSION = len(MIGRATIONS)
+
+
+class StoreError(RuntimeError):
+    """The store cannot be used: missing, unreadable, locked, or from a newer schema."""
+
+
+@dataclass(frozen=True)
+class Lease:
+    lease: str
+    job_id: int
+    sweep_id: int
+    spec: str  # the Job as JSON text, sent as it is stored
+
+
+@dataclass(frozen=True)
+class NewJob:
+    point: int
+    replicate: int
+    params: dict[str, Any]
+    spec: dict[str, Any]
+    generation: int | None = None
+
+
+class Store:
+    """A wsweep store file.  Use one Store per thread."""
+
+    def __init__(self, path: str, *, create: bool = False, readonly: bool = False, timeout: float = 5.0):
+        self.path = path
+        exists = os.path.exists(path)
+        if not exists and not create:
+            raise StoreError(f"no store at {path!r} (a coordinator creates it with --db {path})")
+        try:
+            if readonly:
+                self.db = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=timeout, isolation_level=None)
+            else:
+                self.db = sqlite3.connect(path, timeout=timeout, isolation_level=None)
+            self.db.row_factory = sqlite3.Row
+            self.db.execute(f"PRAGMA busy_timeout = {int(timeout * 1000)}")
+            if not readonly:
+                mode = self.db.execute("PRAGMA journal_mode = WAL").fetchone()[0]
+                if mode.lower() != "wal":
+                    raise StoreError(f"{path!r}: cannot switch to WAL mode (got {mode!r})")
+                self.db.execute("PRAGMA synchronous = FULL")
+            self.db.execute("PRAGMA foreign_keys = ON")
+            self._migrate(readonly)
+        except sqlite3.DatabaseError as exc:
+            raise StoreError(f"{path!r}: {_explain(exc)}") from None
+
+    def close(self) -> None:
+        self.db.close()
+
+    def __enter__(self) -> Store:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- schema -----------------------------------------------------------------
+
+    def _migrate(self, readonly: bool) -> None:
+        version = self.db.execute("PRAGMA user_version").fetchone()[0]
+        if version > SCHEMA_VERSION:
+            raise StoreError(
+                f"{self.path!r} has schema version {version}, newer than this wsweep's {SCHEMA_VERSION}; "
+                "upgrade wsweep to use it"
+            )
+        if version == SCHEMA_VERSION:
+            return
+        if readonly:
+            raise StoreError(f"{self.path!r} has schema version {version}; open it read-write once to migrate")
+        with self.transaction():
+            # Re-read inside the write lock: another process may have migrated meanwhile.
+            version = self.db.execute("PRAGMA user_version").fetchone()[0]
+            for number in range(version, SCHEMA_VERSION):
+                for statement in MIGRATIONS[number].split(";"):
+                    if statement.strip():
+                        self.db.execute(statement)
+            self.db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+
+    @contextmanager
+    def transaction(self) -> Iterator[sqlite3.Connection]:
+        """One write transaction: all of the block's changes, or none of them."""
+        try:
+            self.db.execute("BEGIN IMMEDIATE")
+        except sqlite3.OperationalError as exc:
+            raise StoreError(f"{self.path!r}: {_explain(exc)}") from None
+        try:
+            yield self.db
+        except BaseException:
+            self.db.execute("ROLLBACK")
+            raise
+        else:
+            self.db.execute("COMMIT")
+
+    # -- sweeps -----------------------------------------------------------------
+
+    def add_sweep(self, name: str, kind: str, config: dict[str, Any], source: str, total: int,
+                  jobs: Iterable[NewJob], max_attempts: int, now: float | None = None) -> int:
+        """Store a sweep and its jobs, streamed (never all in memory), in one transaction."""
+        now = time.time() if now is None else now
+        with self.transaction():
+            sweep_id = self.insert_sweep(name, kind, config, source, total, now)
+            self.insert_jobs(sweep_id, jobs, max_attempts, now)
+        return sweep_id
+
+    def insert_sweep(self, name: str, kind: str, config: dict[str, Any], source: str, total: int, now: float) -> int:
+        """Inside a transaction: a new running sweep; returns its id."""
+        cur = self.db.execute(
+            "INSERT INTO sweeps (name, kind, config, source, state, total, created) VALUES (?,?,?,?,?,?,?)",
+            (name, kind, json.dumps(config), source, "running", total, now),
+        )
+        return cur.lastrowid
+
+    def insert_jobs(self, sweep_id: int, jobs: Iterable[NewJob], max_attempts: int, now: float) -> None:
+        """Inside a transaction: queue new jobs."""
+        self.db.executemany(
+            "INSERT INTO jobs (sweep_id, generation, point, replicate, params, spec, state, max_attempts, updated)"
+            " VALUES (?,?,?,?,?,?,?,?,?)",
+            (
+                (sweep_id, j.generation, j.point, j.replicate, json.dumps(j.params), json.dumps(j.spec),
+                 JobState.QUEUED.value, max_attempts, now)
+                for j in jobs
+            ),
+        )
+
+    def sweep(self, ref: int | str | None) -> sqlite3.Row | None:
+        """A sweep by id, or the newest for ``"latest"``."""
+        if ref == "latest":
+            return self.db.execute("SELECT * FROM sweeps ORDER BY id DESC LIMIT 1").fetchone()
+        return self.db.execute("SELECT * FROM sweeps WHERE id = ?", (ref,)).fetchone()
+
+    def sweeps(self) -> list[sqlite3.Row]:
+        return self.db.execute("SELECT * FROM sweeps ORDER BY id").fetchall()
+
+    def running_sweeps(self) -> list[sqlite3.Row]:
+        return self.db.execute("SELECT * FROM sweeps WHERE state = 'running' ORDER BY id").fetchall()
+
+    def counts(self, sweep_id: int) -> dict[str, int]:
+        """Jobs of a sweep by state, every state present."""
+        counts = dict.fromkeys((s.value for s in JobState), 0)
+        for row in self.db.execute("SELECT state, COUNT(*) FROM jobs WHERE sweep_id = ? GROUP BY state", (sweep_id,)):
+            counts[row[0]] = row[1]
+        return counts
+
+    def open_jobs(self, sweep_id: int) -> int:
+        """Jobs of a sweep still queued or leased."""
+        return self.db.execute(
+            "SELECT COUNT(*) FROM jobs WHERE sweep_id = ? AND state IN ('queued', 'leased')", (sweep_id,)
+        ).fetchone()[0]
+
+    def finish_sweep(self, sweep_id: int, now: float) -> None:
+        """Inside a transaction: mark a sweep done."""
+        self.db.execute("UPDATE sweeps SET state = 'done', finished = ? WHERE id = ? AND state = 'running'",
+                        (now, sweep_id))
+
+    def failed_jobs(self, sweep_id: int, limit: int = 20) -> list[sqlite3.Row]:
+        return self.db.execute(
+            "SELECT id, params, attempts, error FROM jobs WHERE sweep_id = ? AND state = 'failed' ORDER BY id LIMIT ?",
+            (sweep_id, limit),
+        ).fetchall()
+
+    # -- leases -----------------------------------------------------------------
+
+    def lease(self, worker: str, n: int, lease_seconds: float, now: float | None = None) -> list[Lease]:
+        """Lease up to ``n`` ready jobs to ``worker``: one transaction, oldest sweep first."""
+        now = time.time() if now is None else now
+        with self.transaction() as db:
+            rows = db.execute(
+                "SELECT id, sweep_id, spec FROM jobs WHERE state = 'queued' AND not_before <= ? ORDER BY id LIMIT ?",
+                (now, n),
+            ).fetchall()
+            leases = [Lease(uuid.uuid4().hex, row["id"], row["sweep_id"], row["spec"]) for row in rows]
+            db.executemany(
+                "UPDATE jobs SET state = 'leased', lease = ?, worker = ?, deadline = ?, attempts = attempts + 1,"
+                " updated = ? WHERE id = ?",
+                ((lease.lease, worker, now + lease_seconds, now, lease.job_id) for lease in leases),
+            )
+            db.executemany(
+                "INSERT INTO attempts (lease, job_id, worker, started, outcome) VALUES (?,?,?,?,?)",
+                ((lease.lease, lease.job_id, worker, now, Outcome.RUNNING.value) for lease in leases),
+            )
+        return leases
+
+    def renew(self, worker: str, leases: list[str], lease_seconds: float, now: float | None = None) -> list[str]:
+        """Extend the worker's current leases; returns those it no longer holds."""
+        now = time.time() if now is None else now
+        lost = []
+        with self.transaction() as db:
+            for lease in leases:
+                cur = db.execute(
+                    "UPDATE jobs SET deadline = ? WHERE lease = ? AND worker = ? AND state = 'leased'",
+                    (now + lease_seconds, lease, worker),
+                )
+                if cur.rowcount == 0:
+                    lost.append(lease)
+        return lost
+
+    def next_ready_time(self) -> float | None:
+        """When the next queued job becomes ready (its backoff ends), if any is queued."""
+        row = self.db.execute("SELECT MIN(not_before) FROM jobs WHERE state = 'queued'").fetchone()
+        return row[0]
+
+    def release(self, worker: str, leases: list[str], now: float | None = None) -> int:
+        """Leases handed back unstarted: the jobs return to the queue, the attempt uncounted."""
+        now = time.time() if now is None else now
+        released = 0
+        with self.transaction() as db:
+            for lease in leases:
+                cur = db.execute(
+                    "UPDATE jobs SET state = 'queued', lease = NULL, worker = NULL, deadline = NULL,"
+                    " attempts = attempts - 1, updated = ? WHERE lease = ? AND worker = ? AND state = 'leased'",
+                    (now, lease, worker),
+                )
+                if cur.rowcount:
+                    released += 1
+                    self._end_attempt(lease, Outcome.RELEASED, None, now)
+        return released
+
+    def lapse(self, *, worker: str | None = None, expired_before: float | None = None,
+              reason: str, now: float | None = None) -> list[int]:
+        """End leases as failed attempts: a vanished worker's, or all past their deadline.
+
+        Returns the ids of the jobs affected.  Each takes the same path as a job that raised.
+        """
+        now = time.time() if now is None else now
+        if worker is not None:
+            rows = self.db.execute(
+                "SELECT id, lease FROM jobs WHERE state = 'leased' AND worker = ?", (worker,)
+            ).fetchall()
+        else:
+            rows = self.db.execute(
+                "SELECT id, lease FROM jobs WHERE state = 'leased' AND deadline < ?", (expired_before,)
+            ).fetchall()
+        if not rows:
+            return []
+        with self.transaction():
+            for row in rows:
+                self._fail_attempt(row["id"], row["lease"], Outcome.LAPSED, reason, now)
+        return [row["id"] for row in rows]
+
+    def workers_with_leases(self) -> list[str]:
+        return [row[0] for row in self.db.execute("SELECT DISTINCT worker FROM jobs WHERE state = 'leased'")]
+
+    # -- outcomes -----------------------------------------------------------------
+
+    def record_outcomes(self, worker: str, outcomes: list[dict[str, Any]], now: float | None = None) -> list[Ack]:
+        """Store a batch of a worker's outcomes in one transaction; one Ack per outcome.
+
+        An outcome is ``{lease, job_id, result: {...} | error: str}`` (already
+        validated).  A result is stored only under its job's current lease, so a
+        job never has two results; anything else is counted and ignored.
+        """
+        now = time.time() if now is None else now
+        acks = []
+        with self.transaction() as db:
+            for outcome in outcomes:
+                lease, job_id = outcome["lease"], outcome["job_id"]
+                attempt = db.execute("SELECT job_id, worker FROM attempts WHERE lease = ?", (lease,)).fetchone()
+                job = db.execute("SELECT state, lease, sweep_id FROM jobs WHERE id = ?", (job_id,)).fetchone()
+                if attempt is None or job is None or attempt["job_id"] != job_id or attempt["worker"] != worker:
+                    ack = Ack.REJECTED
+                elif job["state"] == JobState.DONE.value:
+                    ack = Ack.DUPLICATE
+                elif job["lease"] != lease:
+                    ack = Ack.LATE
+                elif "result" in outcome:
+                    result = outcome["result"]
+                    db.execute(
+                        "INSERT INTO results (job_id, sweep_id, F, P, fitness, ownership, body, worker, stored)"
+                        " VALUES (?,?,?,?,?,?,?,?,?)",
+                        (job_id, job["sweep_id"], result["F"], result["P"], result["fitness"],
+                         json.dumps(result["ownership"]), json.dumps(result), worker, now),
+                    )
+                    db.execute(
+                        "UPDATE jobs SET state = 'done', lease = NULL, deadline = NULL, error = NULL, updated = ?"
+                        " WHERE id = ?",
+                        (now, job_id),
+                    )
+                    self._end_attempt(lease, Outcome.STORED, None, now)
+                    ack = Ack.STORED
+                else:
+                    self._fail_attempt(job_id, lease, Outcome.ERROR, outcome["error"], now)
+                    ack = Ack.RECORDED
+                if ack in (Ack.REJECTED, Ack.DUPLICATE, Ack.LATE):
+                    self._count(f"{ack.value}_outcomes")
+                acks.append(ack)
+        return acks
+
+    def _fail_attempt(self, job_id: int, lease: str, outcome: Outcome, error: str, now: float) -> None:
+        """A failed attempt (inside a transaction): back to the queue after a backoff, or failed."""
+        row = self.db.execute("SELECT attempts, max_attempts FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        if row["attempts"] >= row["max_attempts"]:
+            self.db.execute(
+                "UPDATE jobs SET state = 'failed', lease = NULL, deadline = NULL, error = ?, updated = ? WHERE id = ?",
+                (error, now, job_id),
+            )
+        else:
+            self.db.execute(
+                "UPDATE jobs SET state = 'queued', lease = NULL, worker = NULL, deadline = NULL, error = ?,"
+                " not_before = ?, updated = ? WHERE id = ?",
+                (error, now + compute_backoff(row["attempts"]), now, job_id),
+            )
+        self._end_attempt(lease, outcome, error, now)
+
+    def _end_attempt(self, lease: str, outcome: Outcome, error: str | None, now: float) -> None:
+        self.db.execute(
+            "UPDATE attempts SET outcome = ?, error = ?, ended = ? WHERE lease = ?", (outcome.value, error, now, lease)
+        )
+
+    # -- counters ---------------------------------------------------------------
+
+    def _count(self, name: str, by: int = 1) -> None:
+        self.db.execute(
+            "INSERT INTO counters (name, value) VALUES (?, ?) ON CONFLICT(name) DO UPDATE SET value = value + ?",
+            (name, by, by),
+        )
+
+    def count(self, name: str, by: int = 1) -> None:
+        """Add to a named counter (e.g. rejected messages), in its own transaction."""
+        with self.transaction():
+            self._count(name, by)
+
+    def counters(self) -> dict[str, int]:
+        return {row[0]: row[1] for row in self.db.execute("SELECT name, value FROM counters ORDER BY name")}
+
+    # -- results ------------------------------------------------------------------
+
+    def result_rows(self, sweep_id: int) -> list[sqlite3.Row]:
+        """One row per stored result of a sweep, with its job's point, replicate and params."""
+        return self.db.execute(
+            "SELECT r.job_id, j.point, j.replicate, j.params, json_extract(j.spec, '$.seed') AS seed,"
+            " r.F, r.P, r.fitness, r.ownership"
+            " FROM results r JOIN jobs j ON j.id = r.job_id WHERE r.sweep_id = ? ORDER BY j.point, j.replicate",
+            (sweep_id,),
+        ).fetchall()
+
+    def job_detail(self, job_id: int) -> sqlite3.Row | None:
+        return self.db.execute(
+            "SELECT j.id, j.sweep_id, j.params, j.spec, j.state, j.error, r.body FROM jobs j"
+            " LEFT JOIN results r ON r.job_id = j.id WHERE j.id = ?",
+            (job_id,),
+        ).fetchone()
+
+    # -- GA generations ---------------------------------------------------------
+
+    def generations(self, sweep_id: int) -> list[sqlite3.Row]:
+        return self.db.execute(
+            "SELECT * FROM generations WHERE sweep_id = ? ORDER BY generation", (sweep_id,)
+        ).fetchall()
+
+    def current_generation(self, sweep_id: int) -> int | None:
+        return self.db.execute("SELECT MAX(generation) FROM generations WHERE sweep_id = ?", (sweep_id,)).fetchone()[0]
+
+    def insert_generation(self, sweep_id: int, generation: int, population: list[Any], points: list[int]) -> None:
+        """Inside a transaction: a generation's genomes and the point evaluating each."""
+        self.db.execute(
+            "INSERT INTO generations (sweep_id, generation, population, points) VALUES (?,?,?,?)",
+            (sweep_id, generation, json.dumps(population), json.dumps(points)),
+        )
+
+    def complete_generation(self, sweep_id: int, generation: int, fitness: list[float | None],
+                            best: float, mean: float) -> None:
+        """Inside a transaction: a generation's fitnesses, once every one is in."""
+        self.db.execute(
+            "UPDATE generations SET fitness = ?, best = ?, mean = ? WHERE sweep_id = ? AND generation = ?",
+            (json.dumps(fitness), best, mean, sweep_id, generation),
+        )
+
+    def points_by_params(self, sweep_id: int) -> dict[str, int]:
+        """Every point of a sweep so far, by its params JSON text."""
+        return {
+            row[0]: row[1]
+            for row in self.db.execute("SELECT DISTINCT params, point FROM jobs WHERE sweep_id = ?", (sweep_id,))
+        }
+
+    def open_points(self, sweep_id: int, points: list[int]) -> int:
+        """How many of these points still have jobs queued or leased."""
+        marks = ",".join("?" * len(points))
+        return self.db.execute(
+            f"SELECT COUNT(DISTINCT point) FROM jobs WHERE sweep_id = ? AND point IN ({marks})"
+            " AND state IN ('queued', 'leased')",
+            (sweep_id, *points),
+        ).fetchone()[0]
+
+    def point_fitness(self, sweep_id: int) -> dict[int, float]:
+        """Mean fitness over the stored results of each point of a sweep."""
+        return {
+            row[0]: row[1]
+            for row in self.db.execute(
+                "SELECT j.point, AVG(r.fitness) FROM results r JOIN jobs j ON j.id = r.job_id"
+                " WHERE r.sweep_id = ? GROUP BY j.point",
+                (sweep_id,),
+            )
+        }
+
+
+def _explain(exc: sqlite3.DatabaseError) -> str:
+    text = str(exc)
+    if "locked" in text or "busy" in text:
+        return f"the store is locked by another process ({text})"
+    if "readonly" in text or "read-only" in text:
+        return f"the store is read-only ({text})"
+    if "not a database" in text or "malformed" in text:
+        return f"not a wsweep store, or damaged ({text})"
+    if "unable to open" in text:
+        return f"cannot open the file ({text})"
+    return text

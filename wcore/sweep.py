@@ -1,0 +1,166 @@
+"""Sweep configs (SPEC 4): a job config plus what varies, how often, and how seeded.
+
+A sweep config is a job config (see :mod:`wcore.config`) with these keys added::
+
+    name: paper-systematic   # default: the config file's name
+    kind: grid               # grid | ga
+    seed: 1                  # the sweep seed: every job's seed derives from it
+    replicates: 1            # seeds per point; rankings use the mean and show the spread
+    retries: 2               # a failing job is tried 1 + retries times, then marked failed
+    grid:                    # kind grid: dotted path -> list of values (cartesian product)
+      rewards.r1: [0.1, 0.3, 0.5, 0.7, 0.9]
+    ga: {...}                # kind ga: see wcore.ga.GAConfig
+
+Seeds: replicate ``k`` of *every* point runs with the same job seed
+``job_seed(seed, k)`` (common random numbers), so two points differ only in
+what the sweep varies, and the same genome always gets the same fitness.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import re
+from collections.abc import Iterator
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from wcore.config import JOB_KEYS, apply_overrides, job_from_config
+from wcore.job import MAX_SEED, Job, JobError, _as_mapping, _check_int
+
+SWEEP_KEYS = {"name", "kind", "seed", "replicates", "retries", "grid", "ga"}
+KINDS = ("grid", "ga")
+#: The largest sweep accepted: points x replicates (or population x generations x replicates).
+MAX_JOBS = 1_000_000
+#: Paths a grid may vary: a reward parameter or a field of world, training or fitness.
+_AXIS = re.compile(r"^(rewards\.[A-Za-z_][A-Za-z0-9_]*|(world|training|fitness)\.[a-z_]+)$")
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """A validated sweep config; ``base`` is the job-config mapping every point starts from."""
+
+    name: str
+    kind: str
+    seed: int
+    replicates: int
+    retries: int
+    base: dict[str, Any]
+    grid: tuple[tuple[str, tuple[Any, ...]], ...] = ()
+    ga: Any = None
+
+    @property
+    def n_points(self) -> int:
+        return math.prod(len(values) for _, values in self.grid)
+
+    @property
+    def n_jobs(self) -> int:
+        if self.kind == "ga":
+            return self.ga.max_evaluations * self.replicates
+        return self.n_points * self.replicates
+
+    def job(self, params: dict[str, Any], replicate: int) -> Job:
+        """The job for one point (``params``: dotted path -> value) and one replicate."""
+        data = apply_overrides(self.base, [])
+        for path, value in params.items():
+            *parents, leaf = path.split(".")
+            node = data
+            for part in parents:
+                node = node.setdefault(part, {})
+            node[leaf] = value
+        job = job_from_config(data)
+        return replace(job, seed=job_seed(self.seed, replicate))
+
+    def grid_points(self) -> Iterator[dict[str, Any]]:
+        """Every point of the grid, in a fixed order, one at a time."""
+        paths = [path for path, _ in self.grid]
+        for values in itertools.product(*(values for _, values in self.grid)):
+            yield dict(zip(paths, values))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The config as a plain mapping that :func:`parse_sweep` reads back to an equal value."""
+        d = dict(self.base)
+        d.update(name=self.name, kind=self.kind, seed=self.seed, replicates=self.replicates, retries=self.retries)
+        if self.kind == "grid":
+            d["grid"] = {path: list(values) for path, values in self.grid}
+        else:
+            d["ga"] = self.ga.to_dict()
+        return d
+
+
+def job_seed(sweep_seed: int, replicate: int) -> int:
+    """The job seed of replicate ``replicate`` in a sweep seeded ``sweep_seed`` (63 bits)."""
+    state = np.random.SeedSequence([sweep_seed, replicate]).generate_state(1, np.uint64)[0]
+    return int(state) >> 1
+
+
+def parse_sweep(data: Any, default_name: str = "sweep") -> SweepConfig:
+    """Validate a sweep-config mapping; errors name the field and the value."""
+    if data is None:
+        raise JobError("", "the sweep config is empty")
+    d = _as_mapping(data, "", SWEEP_KEYS | JOB_KEYS)
+    kind = d.get("kind", "grid")
+    if kind not in KINDS:
+        raise JobError("kind", f"must be one of {', '.join(KINDS)}, got {kind!r}")
+    name = d.get("name", default_name)
+    if not isinstance(name, str) or not name.strip() or len(name) > 200:
+        raise JobError("name", f"must be a non-empty string of at most 200 characters, got {name!r}")
+    seed = d.get("seed", 0)
+    _check_int("seed", seed, 0, MAX_SEED)
+    replicates = d.get("replicates", 1)
+    _check_int("replicates", replicates, 1, 10_000)
+    retries = d.get("retries", 2)
+    _check_int("retries", retries, 0, 100)
+    base = {key: value for key, value in d.items() if key in JOB_KEYS and key != "seed"}
+    job_from_config(base)  # the base must itself be a valid job
+    config = SweepConfig(name=name, kind=kind, seed=seed, replicates=replicates, retries=retries, base=base)
+    if kind == "grid":
+        if "ga" in d:
+            raise JobError("ga", "is only for kind: ga")
+        config = replace(config, grid=_parse_grid(d.get("grid"), base))
+    else:
+        if "grid" in d:
+            raise JobError("grid", "is only for kind: grid")
+        from wcore.ga import GAConfig
+
+        config = replace(config, ga=GAConfig.from_dict(d.get("ga", {}), "ga"))
+        for gene in config.ga.genes:
+            config.job({f"rewards.{gene.name}": gene.lo}, 0)
+    if config.n_jobs > MAX_JOBS:
+        raise JobError("grid" if kind == "grid" else "ga", f"asks for {config.n_jobs} jobs; at most {MAX_JOBS}")
+    return config
+
+
+def _parse_grid(grid: Any, base: dict[str, Any]) -> tuple[tuple[str, tuple[Any, ...]], ...]:
+    if grid is None:
+        raise JobError("grid", "is required for kind: grid (a mapping of dotted path -> list of values)")
+    grid = _as_mapping(grid, "grid", None)
+    if not grid:
+        raise JobError("grid", "is empty: name at least one path with a list of values")
+    axes = []
+    probe = SweepConfig("probe", "grid", 0, 1, 0, base)
+    for path, values in grid.items():
+        if not _AXIS.match(path):
+            raise JobError(
+                f"grid.{path}", "is not a path a grid can vary: rewards.NAME, world.X, training.X, fitness.X"
+            )
+        if not isinstance(values, list) or not values:
+            raise JobError(f"grid.{path}", f"must be a non-empty list of values, got {values!r:.80}")
+        if len(values) > MAX_JOBS:
+            raise JobError(f"grid.{path}", f"has {len(values)} values; at most {MAX_JOBS}")
+        if len(set(map(repr, values))) != len(values):
+            raise JobError(f"grid.{path}", f"lists a value twice: {values!r:.80}")
+        for k, value in enumerate(values):
+            try:
+                probe.job({path: value}, 0)
+            except JobError as exc:
+                raise JobError(f"grid.{path}[{k}]", str(exc)) from None
+        axes.append((path, tuple(values)))
+    return tuple(axes)
+
+
+def point_name(params: dict[str, Any]) -> str:
+    """A point's name from what varies, e.g. ``r1=0.7 r3=0.1 r5=0.5``."""
+    return " ".join(f"{path.rsplit('.', 1)[-1]}={value}" for path, value in params.items())

@@ -1,0 +1,111 @@
+"""What users ask of the service: over Zenoh from any machine, or from the store file.
+
+:class:`RemoteService` asks a coordinator; :class:`LocalService` reads a store
+file directly (read-only).  Both answer with the same documents, built by the
+same functions (:mod:`coordinator.report`), so ``results --connect`` and
+``results --db`` print the same thing.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import zenoh
+
+from coordinator.report import sweep_report
+from coordinator.service import job_document, status_document
+from coordinator.store import Store
+from wcore.job import JobError
+from wsweep import protocol as p
+from wsweep.zconf import ZenohOptions
+
+#: How long a user's request may wait for the coordinator.
+TIMEOUT = 30.0
+
+
+class ServiceError(RuntimeError):
+    """The coordinator could not be reached, or refused the request; the text says why."""
+
+
+class RemoteService:
+    """Requests to a coordinator over an open Zenoh session."""
+
+    def __init__(self, session: zenoh.Session, timeout: float = TIMEOUT):
+        self.session = session
+        self.timeout = timeout
+
+    def request(self, key: str, message: dict[str, Any]) -> dict[str, Any]:
+        replies = self.session.get(
+            key, payload=p.encode(message), congestion_control=zenoh.CongestionControl.BLOCK, timeout=self.timeout
+        )
+        for reply in replies:
+            if reply.ok is not None:
+                return json.loads(reply.ok.payload.to_bytes())
+            text = reply.err.payload.to_bytes()
+            try:
+                error = json.loads(text)["error"]
+            except (ValueError, KeyError, TypeError):
+                raise ServiceError(f"the coordinator refused the request: {text[:500]!r}") from None
+            raise JobError("", error)
+        raise ServiceError(
+            f"no coordinator answered on {key} within {self.timeout:.0f} s "
+            "(is it running? check --connect, or use --db FILE to read a store directly)"
+        )
+
+    def submit(self, config_text: str, source: str, overrides: list[str]) -> dict[str, Any]:
+        return self.request(p.KEY_SUBMIT, {"config": config_text, "source": source, "overrides": overrides})
+
+    def status(self, sweep: int | str | None) -> dict[str, Any]:
+        return self.request(p.KEY_STATUS, {"sweep": sweep})
+
+    def results(self, sweep: int | str) -> dict[str, Any]:
+        return self.request(p.KEY_RESULTS, {"sweep": sweep})
+
+    def job(self, job_id: int) -> dict[str, Any]:
+        return self.request(p.KEY_JOB, {"job_id": job_id})
+
+
+class LocalService:
+    """The same questions answered from a store file, read-only."""
+
+    def __init__(self, path: str):
+        self.store = Store(path, readonly=True)
+
+    def close(self) -> None:
+        self.store.close()
+
+    def _sweep(self, ref: int | str | None) -> Any:
+        sweep = self.store.sweep("latest" if ref is None else ref)
+        if sweep is None:
+            raise JobError("SWEEP", f"no sweep {ref!r} in {self.store.path}" if ref not in (None, "latest")
+                           else f"no sweeps in {self.store.path}")
+        return sweep
+
+    def status(self, sweep: int | str | None) -> dict[str, Any]:
+        sweeps = self.store.sweeps() if sweep is None else [self._sweep(sweep)]
+        return status_document(self.store, sweeps, workers=[])
+
+    def results(self, sweep: int | str) -> dict[str, Any]:
+        return sweep_report(self.store, self._sweep(sweep))
+
+    def job(self, job_id: int) -> dict[str, Any]:
+        return job_document(self.store, job_id)
+
+
+def parse_sweep_ref(text: str) -> int | str:
+    """A SWEEP argument: an id or ``latest``."""
+    if text == "latest":
+        return text
+    try:
+        value = int(text)
+    except ValueError:
+        raise JobError("SWEEP", f"expects a sweep id or 'latest', got {text!r}") from None
+    if value < 1:
+        raise JobError("SWEEP", f"expects a sweep id (>= 1) or 'latest', got {text!r}")
+    return value
+
+
+def connect(options: ZenohOptions) -> zenoh.Session:
+    """A client session for a user command."""
+    return zenoh.open(options.with_defaults("client").to_config())

@@ -1,0 +1,44 @@
+"""``wsweep worker``: worker processes that train and score W-collections."""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+from wcore.job import JobError
+from worker.pool import WorkerSettings, run_pool
+from wsweep.args import add_verbosity, log_level
+from wsweep.zconf import add_zenoh_arguments, options_from_args
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser(
+        "worker",
+        help="start worker processes that pull jobs from a coordinator",
+        description="Start N stateless worker processes. Each announces itself with a Zenoh liveliness token, "
+        "leases jobs, trains and scores them, and sends the results back. Ctrl-C finishes the job in hand "
+        "and hands back the rest; Ctrl-C twice stops at once.",
+        epilog="example: wsweep worker --connect tcp/192.168.1.10:7447 --procs 4",
+    )
+    parser.add_argument("--procs", type=int, default=os.cpu_count() or 1,
+                        help="worker processes to start (default: one per core)")
+    parser.add_argument("--max-jobs", type=int, help="each process stops after this many jobs")
+    parser.add_argument("--idle-exit", type=float, metavar="SECONDS",
+                        help="each process stops after this long without work")
+    add_zenoh_arguments(parser)
+    add_verbosity(parser)
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.procs < 1:
+        raise JobError("--procs", f"must be >= 1, got {args.procs}")
+    if args.max_jobs is not None and args.max_jobs < 1:
+        raise JobError("--max-jobs", f"must be >= 1, got {args.max_jobs}")
+    settings = WorkerSettings(
+        zenoh=options_from_args(args).with_defaults("client"),
+        max_jobs=args.max_jobs,
+        idle_exit=args.idle_exit,
+        log_level=log_level(args),
+    )
+    return run_pool(settings, args.procs)

@@ -1,0 +1,61 @@
+"""A live progress line for long sweeps: done / total, rate, ETA, workers alive."""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import Any, TextIO
+
+
+class Progress:
+    """Draws one status line; redrawn in place on a terminal, a line every ``every`` seconds elsewhere."""
+
+    def __init__(self, stream: TextIO = sys.stderr, every: float = 5.0, width: int = 30):
+        self.stream = stream
+        self.tty = stream.isatty()
+        self.every = every
+        self.width = width
+        self.started = time.monotonic()
+        self.first_done: int | None = None
+        self.last_print = 0.0
+
+    def update(self, sweep: dict[str, Any], workers: int) -> None:
+        c = sweep["counts"]
+        done = c["done"] + c["failed"]
+        total = max(sweep["total"], done + c["queued"] + c["leased"]) if sweep["kind"] == "ga" else sweep["total"]
+        now = time.monotonic()
+        if self.first_done is None:
+            self.first_done = done
+        elapsed = now - self.started
+        rate = (done - self.first_done) / elapsed if elapsed > 0 else 0.0
+        left = sweep["total"] - done if sweep["kind"] != "ga" else None
+        eta = f"ETA {_duration(left / rate)}" if rate > 0 and left is not None else "ETA -"
+        filled = int(self.width * done / total) if total else self.width
+        bar = "#" * filled + "." * (self.width - filled)
+        gen = ""
+        if sweep["kind"] == "ga" and sweep.get("generation") is not None:
+            gen = f"gen {sweep['generation'] + 1}/{sweep['generations']}  "
+        failed = f"  {c['failed']} failed" if c["failed"] else ""
+        line = (f"[{bar}] {gen}{done}/{total} jobs{failed}  {rate:.1f} jobs/s  {eta}  "
+                f"workers {workers}  {_duration(elapsed)}")
+        if self.tty:
+            self.stream.write("\r" + line.ljust(100)[:120])
+            self.stream.flush()
+        elif now - self.last_print >= self.every or sweep["state"] != "running":
+            self.stream.write(line + "\n")
+            self.stream.flush()
+            self.last_print = now
+
+    def close(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _duration(seconds: float) -> str:
+    seconds = int(seconds)
+    if seconds < 60:
+        return f"{seconds}s"
+    if seconds < 3600:
+        return f"{seconds // 60}m{seconds % 60:02d}s"
+    return f"{seconds // 3600}h{seconds % 3600 // 60:02d}m"

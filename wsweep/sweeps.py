@@ -1,0 +1,41 @@
+"""Submitting a sweep config and following it to the end: shared by ``submit`` and ``run``."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from coordinator.service import parse_sweep_text
+from wcore.job import JobError
+from wcore.sweep import SweepConfig
+from wsweep.client import RemoteService
+from wsweep.progress import Progress
+
+
+def read_config(path: str, overrides: list[str]) -> tuple[str, SweepConfig]:
+    """The config file's text, validated here first so bad input never reaches the coordinator."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+    except OSError as exc:
+        raise JobError("CONFIG", f"cannot read {path!r}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise JobError("CONFIG", f"{path!r} is not UTF-8 text") from None
+    return text, parse_sweep_text(text, path, overrides)
+
+
+def submit(service: RemoteService, path: str, text: str, overrides: list[str]) -> int:
+    return service.submit(text, path, overrides)["sweep_id"]
+
+
+def wait(service: RemoteService, sweep_id: int, poll: float = 0.5, progress: Progress | None = None) -> dict[str, Any]:
+    """Poll the sweep's status until it is no longer running; returns its last status."""
+    progress = progress or Progress()
+    while True:
+        status = service.status(sweep_id)
+        sweep = status["sweeps"][0]
+        progress.update(sweep, len(status["workers"]))
+        if sweep["state"] != "running":
+            progress.close()
+            return sweep
+        time.sleep(poll)

@@ -1,0 +1,119 @@
+"""Terminal tables for sweep results and status (the paper's tables of 4.2 and 4.3.1)."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from coordinator.report import ranked
+
+
+def split(ownership: list[float]) -> str:
+    """The paper's ownership split, e.g. ``49-35-16``."""
+    return "-".join(f"{share:.0f}" for share in ownership)
+
+
+def _number(value: float | None, sd: float | None = None, n: int = 1, digits: int = 3) -> str:
+    if value is None:
+        return "-"
+    text = f"{value:.{digits}f}"
+    return f"{text} ±{sd:.{digits}f}" if n > 1 and sd is not None else text
+
+
+def _render(header: list[str], rows: list[list[str]]) -> str:
+    widths = [max(len(str(cell)) for cell in column) for column in zip(header, *rows)]
+    lines = ["  ".join(str(cell).rjust(w) for cell, w in zip(line, widths)) for line in [header, *rows]]
+    return "\n".join(lines)
+
+
+def result_rows_table(report: dict[str, Any], rows: list[dict[str, Any]]) -> str:
+    """One line per point: rank, what varies, F, P (mean ±sd over seeds), fitness, split."""
+    varying = report["varying"]
+    header = ["rank", "id", *(path.rsplit(".", 1)[-1] for path in varying), "F", "P", "fitness",
+              "-".join(report["agents"]), "seeds"]
+    lines = []
+    for rank, row in enumerate(rows, 1):
+        lines.append([
+            str(rank),
+            str(row["job_ids"][0]),
+            *(f"{row['params'].get(path)}" for path in varying),
+            _number(row["F"], row["F_sd"], row["n"]),
+            _number(row["P"], row["P_sd"], row["n"]),
+            _number(row["fitness"], row["fitness_sd"], row["n"]),
+            split(row["ownership"]),
+            str(row["n"]),
+        ])
+    return _render(header, lines)
+
+
+def sweep_heading(report: dict[str, Any]) -> str:
+    s = report["sweep"]
+    counts = s["counts"]
+    return (
+        f"sweep {s['id']} '{s['name']}' ({s['kind']}): {s['state']}, "
+        f"{counts['done']} done, {counts['failed']} failed, {counts['queued'] + counts['leased']} open"
+    )
+
+
+def format_results(report: dict[str, Any], rank: str, top: int) -> str:
+    """The ranked tables of a sweep: for a grid the paper's two, for a GA its table and generations."""
+    parts = [sweep_heading(report)]
+    rows = report["rows"]
+    if report["sweep"]["kind"] == "ga":
+        parts.append(format_ga(report, rows))
+    elif rank == "F":
+        parts += ["", f"Best foragers (highest F), top {top}:", result_rows_table(report, ranked(rows, "F")[:top]),
+                  "", f"Best predator-avoiders (lowest P, then highest F), top {top}:",
+                  result_rows_table(report, ranked(rows, "P")[:top])]
+    else:
+        title = {"P": "lowest P, then highest F", "fitness": "highest fitness"}[rank]
+        parts += ["", f"Ranked by {rank} ({title}), top {top}:", result_rows_table(report, ranked(rows, rank)[:top])]
+    if not rows:
+        parts.append("(no results yet)")
+    if report["failed"]:
+        parts += ["", f"Failed jobs ({len(report['failed'])} shown):"]
+        parts += [f"  job {f['job_id']} {f['params']} after {f['attempts']} attempts: "
+                  f"{(f['error'] or '').strip().splitlines()[-1] if f['error'] else ''}" for f in report["failed"]]
+    return "\n".join(parts)
+
+
+def format_ga(report: dict[str, Any], rows: list[dict[str, Any]]) -> str:
+    """The paper's GA table (4.3.1) for the best evolved collection, and best/mean fitness per generation."""
+    weights = report["fitness_weights"]
+    parts = [f"fitness = {weights.get('c_f', 1)}*F - {weights.get('c_p', 1)}*P"]
+    if rows:
+        best = ranked(rows, "fitness")[0]
+        header = ["C_F", "C_P", *(path.rsplit(".", 1)[-1] for path in report["varying"]),
+                  "-".join(report["agents"]), "F", "P", "fitness", "id"]
+        line = [str(weights.get("c_f", 1)), str(weights.get("c_p", 1)),
+                *(f"{best['params'][path]:.2f}" for path in report["varying"]),
+                split(best["ownership"]), _number(best["F"]), _number(best["P"]), _number(best["fitness"]),
+                str(best["job_ids"][0])]
+        parts += ["", "Best evolved collection:", _render(header, [line])]
+    if report["generations"]:
+        gens = [[str(g["generation"]), str(g["size"]), _number(g["best"]), _number(g["mean"]),
+                 "yes" if g["complete"] else "evaluating"] for g in report["generations"]]
+        parts += ["", "Generations:", _render(["gen", "size", "best", "mean", "complete"], gens)]
+    return "\n".join(parts)
+
+
+def format_status(status: dict[str, Any]) -> str:
+    lines = []
+    for s in status["sweeps"]:
+        c = s["counts"]
+        lines.append(
+            f"sweep {s['id']:>4} {s['name']!r:<24} {s['kind']:<4} {s['state']:<8} "
+            f"done {c['done']}/{s['total']}  leased {c['leased']}  queued {c['queued']}  failed {c['failed']}"
+            f"  created {time.strftime('%Y-%m-%d %H:%M:%S', time.localtime(s['created']))}"
+        )
+        for f in s["failed_jobs"]:
+            last = (f["error"] or "").strip().splitlines()
+            reason = last[-1] if last else ""
+            lines.append(f"    failed job {f['job_id']} {f['params']} ({f['attempts']} attempts): {reason}")
+    if not status["sweeps"]:
+        lines.append("no sweeps")
+    lines.append(f"workers alive: {len(status['workers'])}" + (f" ({', '.join(status['workers'])})"
+                                                              if status["workers"] else ""))
+    if status["counters"]:
+        lines.append("ignored messages: " + ", ".join(f"{k} {v}" for k, v in status["counters"].items()))
+    return "\n".join(lines)

@@ -1,0 +1,104 @@
+"""Zenoh connection flags shared by every networked command, in the shape of the
+zenoh-python examples (``examples/common/common.py``).
+
+``-e/--connect ENDPOINT`` and ``-l/--listen ENDPOINT`` (repeatable),
+``-c/--config FILE`` (any Zenoh config file: TLS, user/password, access control),
+``--cfg KEY:VALUE`` (one JSON5 value at a config path, repeatable),
+``-m/--mode`` and ``--no-multicast-scouting``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import dataclass, field
+
+import zenoh
+
+from wcore.job import JobError
+
+
+@dataclass
+class ZenohOptions:
+    """How one process joins the Zenoh network."""
+
+    mode: str | None = None
+    connect: list[str] = field(default_factory=list)
+    listen: list[str] = field(default_factory=list)
+    config_file: str | None = None
+    cfg: list[str] = field(default_factory=list)
+    multicast_scouting: bool = True
+
+    def to_config(self) -> zenoh.Config:
+        """The zenoh.Config these options describe; a bad value raises JobError naming the flag."""
+        if self.config_file:
+            try:
+                conf = zenoh.Config.from_file(self.config_file)
+            except Exception as exc:  # zenoh raises ZError with the parser's message
+                raise JobError("--config", f"cannot load Zenoh config {self.config_file!r}: {exc}") from None
+        else:
+            conf = zenoh.Config()
+        settings = []
+        if self.mode:
+            settings.append(("mode", json.dumps(self.mode), "--mode"))
+        if self.connect:
+            settings.append(("connect/endpoints", json.dumps(self.connect), "--connect"))
+        if self.listen:
+            settings.append(("listen/endpoints", json.dumps(self.listen), "--listen"))
+        if not self.multicast_scouting:
+            settings.append(("scouting/multicast/enabled", "false", "--no-multicast-scouting"))
+        for item in self.cfg:
+            key, sep, value = item.partition(":")
+            if not sep or not key:
+                raise JobError("--cfg", f"expects KEY:VALUE, got {item!r}")
+            settings.append((key, value, f"--cfg {key}"))
+        for key, value, flag in settings:
+            try:
+                conf.insert_json5(key, value)
+            except Exception as exc:
+                raise JobError(flag, f"Zenoh rejects {key} = {value}: {exc}") from None
+        return conf
+
+    def with_defaults(self, mode: str, listen: list[str] | None = None) -> ZenohOptions:
+        """A copy that uses ``mode`` and ``listen`` where the user gave none."""
+        return ZenohOptions(
+            mode=self.mode or mode,
+            connect=list(self.connect),
+            listen=list(self.listen) or list(listen or []),
+            config_file=self.config_file,
+            cfg=list(self.cfg),
+            multicast_scouting=self.multicast_scouting,
+        )
+
+
+def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the shared connection flags to a command's parser."""
+    group = parser.add_argument_group("Zenoh connection")
+    group.add_argument(
+        "-e", "--connect", action="append", default=[], metavar="ENDPOINT",
+        help="endpoint to connect to, e.g. tcp/192.168.1.10:7447 (repeatable); none: find the coordinator by scouting",
+    )
+    group.add_argument(
+        "-l", "--listen", action="append", default=[], metavar="ENDPOINT",
+        help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)",
+    )
+    group.add_argument("-c", "--config", dest="zenoh_config", metavar="FILE", help="a Zenoh config file (JSON5)")
+    group.add_argument(
+        "--cfg", action="append", default=[], metavar="KEY:VALUE",
+        help="set one Zenoh config value, e.g. 'transport/link/tls/root_ca_certificate:\"ca.pem\"' (repeatable)",
+    )
+    group.add_argument("-m", "--mode", choices=["peer", "client", "router"], help="Zenoh session mode")
+    group.add_argument(
+        "--no-multicast-scouting", action="store_true", help="do not look for peers by multicast scouting"
+    )
+
+
+def options_from_args(args: argparse.Namespace) -> ZenohOptions:
+    return ZenohOptions(
+        mode=args.mode,
+        connect=list(args.connect),
+        listen=list(args.listen),
+        config_file=args.zenoh_config,
+        cfg=list(args.cfg),
+        multicast_scouting=not args.no_multicast_scouting,
+    )
