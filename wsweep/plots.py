@@ -1,0 +1,226 @@
+"""The paper's analysis as pictures: owner maps (4.3.2), F against P (4.2), GA fitness (4.3).
+
+Pure functions from a job and its result, or from a sweep's report document
+(:mod:`coordinator.report`), to a matplotlib :class:`~matplotlib.figure.Figure`.
+Figures are drawn on the Agg canvas directly (no pyplot, no display);
+:func:`save_png` writes one.
+
+- :func:`owner_map_figure`: who owns each full state ``x = (i, n, f, p)``, one
+  panel per ``p``, each with the paper's ``i=0`` block above the ``i=1`` block
+  (rows ``f``, columns ``n``); never-visited states greyed, as the paper dots them;
+- :func:`scatter_figure`: a grid sweep's points, F against P, mean ± sd over the
+  replicates, the best foragers and the best predator-avoiders labelled;
+- :func:`replicates_figure`: every point's F and P, mean ± sd, points ranked by F;
+- :func:`ga_figure`: a GA sweep's best and mean fitness per generation.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import ListedColormap
+from matplotlib.figure import Figure
+from matplotlib.patches import Patch
+
+from coordinator.report import ranked
+from wcore.job import Agent, Job, Result
+from wsweep.tables import split
+
+#: The paper's agents keep one colour everywhere: owner maps, legends, the replay.
+NAMED_COLOURS = {"food": "#2ca02c", "nest": "#1f77b4", "predator": "#d62728"}
+#: Colours for any other agents, in order.
+OTHER_COLOURS = ("#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#7f7f7f")
+UNVISITED_COLOUR = "#dddddd"
+FORAGER_COLOUR = "#2ca02c"
+AVOIDER_COLOUR = "#9467bd"
+#: Direction codes of the senses n, f and p (SPEC 1).
+DIRECTIONS = "0-7 = N, NE, E, SE, S, SW, W, NW; 8 = here; 9 = none visible"
+
+
+def new_figure(width: float, height: float) -> Figure:
+    """A figure on an Agg canvas: drawable and savable without a display."""
+    fig = Figure(figsize=(width, height), layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def save_png(fig: Figure, path: Path, dpi: int = 100) -> Path:
+    fig.savefig(path, dpi=dpi, format="png")
+    return path
+
+
+def agent_colours(agents: tuple[Agent, ...]) -> list[str]:
+    """One colour per agent: the paper's three by name, others from a fixed cycle."""
+    others = iter(OTHER_COLOURS * (1 + len(agents) // len(OTHER_COLOURS)))
+    return [NAMED_COLOURS.get(a.name) or next(others) for a in agents]
+
+
+def agent_label(agent: Agent) -> str:
+    """An agent and its rewards as the paper prints a collection: ``food(0.7)``, ``food(1.73/0.11)`` with an else."""
+    values = [f"{reward:.3g}" for _, reward in agent.rewards]
+    if agent.else_reward:
+        values.append(f"{agent.else_reward:.3g}")
+    return f"{agent.name}({'/'.join(values)})"
+
+
+def collection_label(job: Job) -> str:
+    return " ".join(agent_label(a) for a in job.agents)
+
+
+def owner_map_figure(job: Job, result: Result, title: str) -> Figure:
+    """Owners of every full state with ``n != 9``: one panel per p = 0..9, blocks i=0 over i=1, f × n."""
+    colours = agent_colours(job.agents)
+    unvisited = len(colours)
+    cmap = ListedColormap([*colours, UNVISITED_COLOUR]).with_extremes(bad="white")
+    owners = np.asarray(result.owners).reshape(2, 10, 10, 10)  # [i, n, f, p]
+    visits = np.asarray(result.visits).reshape(2, 10, 10, 10)
+    fig = new_figure(10.5, 10)
+    axes = fig.subplots(2, 5, sharex=True, sharey=True)
+    for p, ax in enumerate(axes.flat):
+        blocks = [np.where(visits[i, :9, :, p] > 0, owners[i, :9, :, p], unvisited).T for i in (0, 1)]
+        gap = np.full((1, 9), np.nan)
+        image = np.ma.masked_invalid(np.vstack([blocks[0], gap, blocks[1]]))
+        ax.imshow(image, cmap=cmap, vmin=-0.5, vmax=unvisited + 0.5, interpolation="nearest", aspect="equal")
+        ax.set_title(f"p={p}", fontsize=11, fontweight="bold")
+        ax.set_xticks(range(9), [str(n) for n in range(9)], fontsize=7)
+        ax.set_yticks([*range(10), *range(11, 21)], [f"f={f}" for f in range(10)] * 2, fontsize=7)
+        ax.set_xticks(np.arange(-0.5, 9), minor=True)
+        ax.set_yticks([*np.arange(-0.5, 10), *np.arange(10.5, 21)], minor=True)
+        ax.grid(which="minor", color="white", linewidth=0.6)
+        ax.tick_params(which="minor", length=0)
+        for spine in ax.spines.values():
+            spine.set_visible(False)
+    for ax in axes[-1]:
+        ax.set_xlabel("n (nest direction)", fontsize=8)
+    for ax in axes[:, 0]:
+        ax.text(-3.3, 4.5, "i=0 (not carrying)", rotation=90, ha="center", va="center", fontsize=9)
+        ax.text(-3.3, 15.5, "i=1 (carrying)", rotation=90, ha="center", va="center", fontsize=9)
+    handles = [Patch(color=c, label=f"{agent_label(a)}: {share:.0f}%")
+               for a, c, share in zip(job.agents, colours, result.ownership)]
+    handles.append(Patch(color=UNVISITED_COLOUR, label="never visited in training"))
+    fig.legend(handles=handles, loc="outside lower center", ncols=min(len(handles), 4), fontsize=10,
+               title=f"owner (ownership {split(list(result.ownership))} of the {_owned(result)} states with n != 9)")
+    fig.suptitle(f"{title}\nwho wins each state x = (i, n, f, p): one panel per p (predator), rows f (food), "
+                 f"columns n (nest)\ndirections {DIRECTIONS}", fontsize=11)
+    return fig
+
+
+def _owned(result: Result) -> int:
+    return sum(1 for o in result.owners if o >= 0)
+
+
+def point_label(report: dict[str, Any], row: dict[str, Any]) -> str:
+    """A point as the tuple of what varies, e.g. ``(0.7, 0.1, 0.5)``."""
+    values = (row["params"].get(path) for path in report["varying"])
+    return "(" + ", ".join(f"{v:g}" if isinstance(v, float) else str(v) for v in values) + ")"
+
+
+def _axes_names(report: dict[str, Any]) -> str:
+    return "(" + ", ".join(path.rsplit(".", 1)[-1] for path in report["varying"]) + ")"
+
+
+def _heading(report: dict[str, Any]) -> str:
+    s = report["sweep"]
+    seeds = "/".join(map(str, sorted({row["n"] for row in report["rows"]})))
+    what = "genomes evaluated" if s["kind"] == "ga" else "points"
+    return f"sweep {s['id']} '{s['name']}' ({s['kind']}): {len(report['rows'])} {what} × {seeds} seed(s)"
+
+
+def units(job: Job) -> str:
+    """What F and P count per: ``per 100 test steps``, or ``per run`` in runs mode."""
+    return "per 100 test steps" if job.world.run_steps is None else "per run"
+
+
+def scatter_figure(report: dict[str, Any], per: str, top: int = 5) -> Figure:
+    """F against P for every point (mean ± sd over seeds); the best foragers and avoiders labelled."""
+    rows = report["rows"]
+    best_f, best_p = ranked(rows, "F")[:top], ranked(rows, "P")[:top]
+    foragers, avoiders = {row["point"] for row in best_f}, {row["point"] for row in best_p}
+    fig = new_figure(9, 7)
+    ax = fig.subplots()
+    ax.errorbar([r["P"] for r in rows], [r["F"] for r in rows],
+                xerr=[r["P_sd"] for r in rows], yerr=[r["F_sd"] for r in rows],
+                fmt="none", ecolor="#bbbbbb", elinewidth=0.8, zorder=1)
+    groups = [
+        ("other points", [r for r in rows if r["point"] not in foragers | avoiders], "#888888"),
+        (f"best {top} foragers (highest F)", [r for r in rows if r["point"] in foragers - avoiders], FORAGER_COLOUR),
+        (f"best {top} avoiders (lowest P, then highest F)", [r for r in rows if r["point"] in avoiders - foragers],
+         AVOIDER_COLOUR),
+        ("in both lists", [r for r in rows if r["point"] in foragers & avoiders], "#000000"),
+    ]
+    for name, members, colour in groups:
+        if members:
+            ax.scatter([r["P"] for r in members], [r["F"] for r in members], s=30, color=colour,
+                       label=name, zorder=2, edgecolors="white", linewidths=0.5)
+    _callouts(ax, report, [("F", FORAGER_COLOUR, best_f), ("P", AVOIDER_COLOUR, best_p)])
+    ax.set_xlabel(f"P: predator encounters {per} (lower is better)")
+    ax.set_ylabel(f"F: food delivered {per} (higher is better)")
+    ax.set_xlim(-0.03 * ax.get_xlim()[1], ax.get_xlim()[1])  # sd bars may reach below 0; F and P cannot
+    ax.set_ylim(-0.03 * ax.get_ylim()[1], ax.get_ylim()[1])
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=9, title=f"labels: rank, {_axes_names(report)}, first job id")
+    spread = ", bars ± sd over seeds" if any(r["n"] > 1 for r in rows) else ""
+    ax.set_title(f"{_heading(report)}\nF against P, mean per point{spread}")
+    return fig
+
+
+def _callouts(ax: Any, report: dict[str, Any], lists: list[tuple[str, str, list[dict[str, Any]]]]) -> None:
+    """Label each ranked list's points in a column of text, ``F1 (0.7, 0.1, 0.5) id 9``, a line to each point."""
+    count = sum(len(members) for _, _, members in lists) + len(lists) - 1
+    step = min(0.045, 0.72 / max(count, 1))
+    y = 0.78
+    for rank_by, colour, members in lists:
+        for k, row in enumerate(members, 1):
+            ax.annotate(f"{rank_by}{k} {point_label(report, row)} id {row['job_ids'][0]}", (row["P"], row["F"]),
+                        xytext=(0.4, y), textcoords="axes fraction", fontsize=8, color=colour, ha="left", va="center",
+                        arrowprops={"arrowstyle": "-", "color": colour, "alpha": 0.5, "linewidth": 0.6,
+                                    "shrinkB": 3, "relpos": (0, 0.5)})
+            y -= step
+        y -= step
+
+
+def replicates_figure(report: dict[str, Any], per: str) -> Figure:
+    """Every point's F (top) and P (bottom), mean ± sd over its seeds, ranked by F."""
+    rows = ranked(report["rows"], "F")
+    x = np.arange(len(rows))
+    fig = new_figure(max(8.0, 0.16 * len(rows) + 2), 7)
+    top, bottom = fig.subplots(2, 1, sharex=True)
+    for ax, key, colour, name in ((top, "F", FORAGER_COLOUR, f"F: food delivered {per}"),
+                                  (bottom, "P", "#d62728", f"P: predator encounters {per}")):
+        ax.bar(x, [r[key] for r in rows], yerr=[r[f"{key}_sd"] for r in rows], color=colour, alpha=0.75,
+               error_kw={"elinewidth": 0.8, "capsize": 2, "ecolor": "#333333"})
+        ax.set_ylabel(name)
+        ax.grid(axis="y", alpha=0.3)
+    bottom.set_xticks(x, [point_label(report, r) for r in rows], rotation=90, fontsize=7)
+    bottom.set_xlabel(f"point {_axes_names(report)}, ranked by mean F")
+    top.set_title(f"{_heading(report)}\nmean ± sd over the seeds of each point")
+    return fig
+
+
+def ga_figure(report: dict[str, Any], per: str) -> Figure:
+    """Best and mean fitness per complete generation; the best evolved collection above them."""
+    gens = [g for g in report["generations"] if g["complete"] and g["best"] is not None]
+    weights = report["fitness_weights"]
+    c_f, c_p = weights.get("c_f", 1), weights.get("c_p", 1)
+    fig = new_figure(9, 6)
+    ax = fig.subplots()
+    x = [g["generation"] for g in gens]
+    ax.plot(x, [g["best"] for g in gens], "o-", color=FORAGER_COLOUR, label="best of the generation")
+    ax.plot(x, [g["mean"] for g in gens], "s--", color="#1f77b4", label="mean of the generation")
+    ax.set_xlabel("generation")
+    ax.set_ylabel(f"fitness = {c_f:g}·F − {c_p:g}·P")
+    ax.set_xticks(x)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.suptitle(f"{_heading(report)}\nGA fitness per generation ({len(gens)} complete of "
+                 f"{report['sweep'].get('generations', len(gens))})")
+    if report["rows"]:
+        best = ranked(report["rows"], "fitness")[0]
+        genes = "  ".join(f"{path.rsplit('.', 1)[-1]}={best['params'][path]:.2f}" for path in report["varying"])
+        ax.set_title(f"best evolved collection (id {best['job_ids'][0]}): {genes}\n"
+                     f"ownership {'-'.join(report['agents'])} {split(best['ownership'])}   "
+                     f"F {best['F']:.3f}   P {best['P']:.3f} ({per})   fitness {best['fitness']:.3f}", fontsize=9)
+    return fig
