@@ -15,7 +15,7 @@ import sys
 from wcore.job import JobError
 
 #: The subcommands, in the order ``wsweep --help`` lists them.
-COMMANDS = ("train", "run", "coordinator", "worker", "submit", "status", "results")
+COMMANDS = ("train", "run", "coordinator", "worker", "submit", "status", "results", "show", "plot", "replay")
 
 
 class UsageError(Exception):

@@ -1,0 +1,92 @@
+"""``wsweep show``: one stored result as the paper analyses it (4.3.2).
+
+Also home of :func:`fetch_result`, which ``plot --result`` and ``replay`` share:
+a RESULT is a job id, the ``id`` column of ``wsweep results``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+from wcore.job import Agent, Job, JobError, Result
+from wcore.report import format_owner_map, format_summary, format_w_listing
+from wcore.sweep import point_name
+from wsweep.args import add_service_source, service
+
+EXAMPLE = """examples:
+  wsweep show 9 --db sweeps.db
+  wsweep show 9 --db sweeps.db --slice p=9
+  wsweep show 9 --connect tcp/HOST:7447 --json | jq .result.F
+"""
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser(
+        "show",
+        help="show one result: rewards, F, P, ownership, an owner map and the sorted W listing",
+        description="Show one stored result as the paper analyses EVO1 (4.3.2): the collection's rewards, F, P, "
+        "fitness, the ownership split, the owners of one slice of the state space (rows f, columns n, one "
+        "block per i; o = food, NEST = nest, pred = predator, '....' = never visited in training) and every "
+        "agent's W values sorted to show who beats whom. RESULT is a job id (the 'id' column of "
+        "'wsweep results').",
+        epilog=EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("result", metavar="RESULT", help="a result's job id")
+    parser.add_argument("--slice", default="p=7", metavar="S=V",
+                        help="the owner map's slice: p=V (rows f) or f=V (rows p), V in 0..9 (default p=7)")
+    parser.add_argument("--json", action="store_true", help="print the stored job and its whole result as JSON")
+    add_service_source(parser)
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    job_id = parse_result_ref(args.result)
+    with service(args) as source:
+        document, job, result = fetch_result(source, job_id)
+    if args.json:
+        print(json.dumps(document, indent=1))
+    else:
+        print(format_show(document, job, result, args.slice))
+    return 0
+
+
+def parse_result_ref(text: str) -> int:
+    """A RESULT argument: a job id."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise JobError("RESULT", f"expects a result's job id (the 'id' column of wsweep results), got {text!r}") \
+            from None
+    if value < 1:
+        raise JobError("RESULT", f"expects a job id >= 1, got {text!r}")
+    return value
+
+
+def fetch_result(source: Any, job_id: int) -> tuple[dict[str, Any], Job, Result]:
+    """The stored job document of ``job_id``, its job and its result; a clear error if it has none."""
+    document = source.job(job_id)
+    if document["result"] is None:
+        why = f": {document['error'].strip().splitlines()[-1]}" if document["error"] else ""
+        raise JobError("RESULT", f"job {job_id} has no result (state {document['state']}){why}")
+    return document, Job.from_dict(document["job"]), Result.from_dict(document["result"])
+
+
+def format_show(document: dict[str, Any], job: Job, result: Result, slice: str) -> str:
+    """The whole text of ``wsweep show``."""
+    params = point_name(document["params"])
+    heading = f"result {document['job_id']} of sweep {document['sweep_id']}" + (f": {params}" if params else "")
+    return "\n\n".join([
+        heading + "\n" + "\n".join(_agent_line(agent) for agent in job.agents),
+        format_summary(job, result),
+        format_owner_map(job, result, slice),
+        format_w_listing(job, result),
+    ])
+
+
+def _agent_line(agent: Agent) -> str:
+    rewards = ", ".join(f"{event} {reward:g}" for event, reward in agent.rewards)
+    senses = ",".join(agent.senses)
+    return f"  {agent.name} ({senses}): {rewards + ', ' if rewards else ''}else {agent.else_reward:g}"
