@@ -312,7 +312,8 @@ class Result:
         return d
 
     def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
+        # Built by hand: dataclasses.asdict deep-copies every float and costs ~8 ms on a result.
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         d["ownership"] = list(self.ownership)
         d["owners"] = list(self.owners)
         d["visits"] = list(self.visits)

@@ -207,7 +207,7 @@ def _set_q(Q, Qmax, Qarg, row, a, value):
         Qarg[row] = a
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)  # nogil: a worker's courier thread talks while a job runs
 def _run_job(rng, world, agents, gamma, q_steps, w_steps, test_steps, W, Q, visits):
     """The whole job; fills W, Q, visits; returns (delivered, encounters) of the test."""
     size = world.size

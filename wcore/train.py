@@ -34,9 +34,9 @@ def run_job(job: Job, engine: str = "kernel") -> Result:
     run = engine_for(job.training.method, engine)
     start = time.perf_counter()
     outcome = run(job)
-    seconds = time.perf_counter() - start
     F, P = rates(job, outcome.delivered, outcome.encounters)
     owners = owner_map(job, outcome.W)
+    seconds = time.perf_counter() - start
     steps = job.training.q_steps + job.training.w_steps + job.test_steps
     return Result(
         F=F,

@@ -6,10 +6,17 @@ coordinator acknowledges them (after storing them), and re-sent until then.
 If the worker dies, its liveliness token vanishes and its leases go back to
 the queue.
 
-:meth:`Worker.step` is one small step of the loop (send what is pending,
-renew leases, lease more, run one job); :meth:`Worker.run` calls it until the
-worker is told to stop, reaches ``max_jobs``, or has been idle ``idle_exit``
-seconds.  Time is injectable for tests.
+Two threads share the work so that the computing never waits on the network:
+
+- the main thread calls :meth:`Worker.step` repeatedly: take the next leased
+  job, run it, hand over its outcome — until the worker is told to stop,
+  reaches ``max_jobs``, or has been idle ``idle_exit`` seconds;
+- the *courier* thread (:meth:`Worker.courier_step`, repeatedly) does all the
+  talking: it sends outcomes until acknowledged, keeps one batch of leases in
+  hand ahead of the job running, and renews the leases it holds.  The kernel
+  releases the GIL, so it talks while a job runs.
+
+Time is injectable for tests (``clock``).
 """
 
 from __future__ import annotations
@@ -22,6 +29,7 @@ import threading
 import time
 import traceback
 import uuid
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -33,8 +41,8 @@ from wsweep import protocol as p
 
 log = logging.getLogger("wsweep.worker")
 
-#: A batch of leases should hold about this many seconds of work (fewer round trips for tiny jobs,
-#: no hoarding of long ones at the end of a sweep).
+#: A batch of leases should hold about this many seconds of work: few round trips for tiny
+#: jobs, no hoarding of long ones at the end of a sweep.
 BATCH_SECONDS = 0.1
 #: How long a query to the coordinator may take before it counts as unanswered.
 QUERY_TIMEOUT = 10.0
@@ -60,9 +68,13 @@ class Stats:
     job_seconds: float = 0.0
     acks: dict[str, int] = field(default_factory=dict)
 
+    @property
+    def jobs(self) -> int:
+        return self.done + self.failed
+
 
 class Worker:
-    """The loop of one worker process over an open Zenoh session."""
+    """One worker process's loop over an open Zenoh session."""
 
     def __init__(self, session: zenoh.Session, *, worker_id: str | None = None,
                  run_job: Callable[[Job], Result] | None = None, max_jobs: int | None = None,
@@ -75,107 +87,80 @@ class Worker:
         self.max_jobs = max_jobs
         self.idle_exit = idle_exit
         self.clock = clock
-        self.held: list[Held] = []  # leased, not started
-        self.running: Held | None = None
-        self.pending: list[dict[str, Any]] = []  # outcomes not yet acknowledged
         self.lease_seconds = 30.0
         self.stats = Stats()
         self.stopping = threading.Event()
-        self.wake = threading.Event()
-        self._lock = threading.Lock()  # guards self.held against the renewal thread
+        self.done = threading.Event()  # the main thread has stopped computing
+        # Shared between the threads, under self.cond:
+        self.cond = threading.Condition()
+        self.ready: deque[Held] = deque()  # leased, not started
+        self.running: Held | None = None
+        self.outbox: list[dict[str, Any]] = []  # outcomes not yet acknowledged
+        self.wanted = True  # the main thread is waiting for work
         self._idle_since = clock()
         self._next_poll = 0.0
-        self._send_backoff = 0.0
         self._next_send = 0.0
+        self._next_renew = clock() + self.lease_seconds / 3
+        self._give_up_at = float("inf")  # set when the main thread stops: outcomes are sent 10 s more
+        self._send_backoff = 0.0
         self._reported_unreachable = False
 
-    # -- the loop -----------------------------------------------------------------
+    # -- lifecycle ----------------------------------------------------------------
 
     def run(self) -> Stats:
-        """Serve until stopped; on stop, finish sending outcomes and hand back unstarted leases."""
+        """Serve until stopped; then hand back unstarted leases and send what is pending."""
         token = self.session.liveliness().declare_token(p.worker_key(self.id))
-        wake = self.session.declare_subscriber(p.KEY_WAKE, lambda _sample: self.wake.set())
-        renewer = threading.Thread(target=self._renew_loop, name="lease-renewal", daemon=True)
-        renewer.start()
+        wake = self.session.declare_subscriber(p.KEY_WAKE, lambda _sample: self._wake())
+        courier = threading.Thread(target=self._courier, name="courier", daemon=True)
+        courier.start()
         try:
             while self.step():
                 pass
-            self._shutdown()
         finally:
-            self.stopping.set()
+            self._give_up_at = self.clock() + 10.0
+            self.done.set()
+            self._wake()
+            courier.join()
             wake.undeclare()
             token.undeclare()
         return self.stats
 
     def stop(self) -> None:
+        """Finish the job in hand, then stop."""
         self.stopping.set()
-        self.wake.set()
+        self._wake()
+
+    def _wake(self) -> None:
+        with self.cond:
+            self._next_poll = 0.0
+            self.cond.notify_all()
+
+    # -- the main thread: compute ---------------------------------------------------
 
     def step(self) -> bool:
-        """One step.  Returns False when the worker should stop."""
-        now = self.clock()
-        if self.pending and now >= self._next_send:
-            self._send_outcomes()
-        if self.stopping.is_set():
+        """Run the next leased job, if one comes soon.  Returns False when the worker should stop."""
+        if self.stopping.is_set() or (self.max_jobs is not None and self.stats.jobs >= self.max_jobs):
             return False
-        if self.max_jobs is not None and self.stats.done + self.stats.failed >= self.max_jobs:
-            return False
-        if not self.held and now >= self._next_poll:
-            self._lease()
-        if self.held:
-            with self._lock:
-                self.running = self.held.pop(0)
-            self._execute(self.running)
-            with self._lock:
-                self.running = None
+        with self.cond:
+            if not self.ready:
+                self.wanted = True
+                self.cond.notify_all()
+                self.cond.wait(0.5)
+            if not self.ready or self.stopping.is_set():
+                idle = self.clock() - self._idle_since
+                return self.idle_exit is None or idle < self.idle_exit or bool(self.outbox)
+            self.running = self.ready.popleft()
+            self.wanted = not self.ready
+            self.cond.notify_all()
+        outcome = self._execute(self.running)
+        with self.cond:
+            self.running = None
+            self.outbox.append(outcome)
             self._idle_since = self.clock()
-            if not self.held or len(self.pending) >= p.MAX_BATCH:
-                self._next_send = 0.0
-            return True
-        if self.idle_exit is not None and now - self._idle_since >= self.idle_exit and not self.pending:
-            return False
-        wait = max(0.0, min(self._next_poll, self._next_send if self.pending else float("inf")) - now)
-        self.wake.wait(min(wait, 1.0))
-        if self.wake.is_set():
-            self.wake.clear()
-            self._next_poll = 0.0
+            self.cond.notify_all()
         return True
 
-    # -- the protocol ---------------------------------------------------------------
-
-    def _query(self, key: str, message: dict[str, Any]) -> dict[str, Any] | None:
-        """One request to the coordinator: its reply, or None if none came (coordinator away)."""
-        replies = self.session.get(
-            key, payload=p.encode(message), congestion_control=zenoh.CongestionControl.BLOCK,
-            timeout=QUERY_TIMEOUT,
-        )
-        for reply in replies:
-            if reply.ok is not None:
-                self._reported_unreachable = False
-                return json.loads(reply.ok.payload.to_bytes())
-            log.error("coordinator refused %s: %s", key, reply.err.payload.to_string())
-            return {}
-        if not self._reported_unreachable:
-            log.warning("no coordinator answers on %s; retrying", key)
-            self._reported_unreachable = True
-        return None
-
-    def _lease(self) -> None:
-        average = self.stats.job_seconds / max(1, self.stats.done + self.stats.failed)
-        want = 1 if average == 0 else max(1, min(p.MAX_BATCH, int(BATCH_SECONDS / average)))
-        if self.max_jobs is not None:
-            want = max(1, min(want, self.max_jobs - self.stats.done - self.stats.failed))
-        reply = self._query(p.KEY_LEASE, {"worker": self.id, "max": want})
-        if not reply:
-            self._next_poll = self.clock() + 1.0
-            return
-        self.lease_seconds = float(reply.get("lease_seconds", self.lease_seconds))
-        with self._lock:
-            self.held = [Held(item["lease"], item["job_id"], item["job"]) for item in reply["leases"]]
-        if not self.held:
-            self._next_poll = self.clock() + float(reply.get("retry_after", 1.0))
-
-    def _execute(self, held: Held) -> None:
+    def _execute(self, held: Held) -> dict[str, Any]:
         started = time.perf_counter()
         try:
             result = self.run_job(Job.from_dict(held.spec))
@@ -187,44 +172,117 @@ class Worker:
             outcome = {"lease": held.lease, "job_id": held.job_id, "error": error}
             self.stats.failed += 1
         self.stats.job_seconds += time.perf_counter() - started
-        self.pending.append(outcome)
+        return outcome
 
-    def _send_outcomes(self) -> None:
-        batch = self.pending[: p.MAX_BATCH]
+    # -- the courier thread: talk -----------------------------------------------------
+
+    def _courier(self) -> None:
+        while self.courier_step():
+            pass
+        self._hand_back()
+
+    def courier_step(self) -> bool:
+        """Send outcomes, lease ahead, renew; returns False once the main thread is done
+        and nothing is left to send."""
+        now = self.clock()
+        with self.cond:
+            outbox = list(self.outbox[: p.MAX_BATCH])
+            need_jobs = self._need_jobs(now)
+            renew = [h.lease for h in self.ready] + ([self.running.lease] if self.running else [])
+        if outbox and now >= self._next_send:
+            self._send(outbox)
+        if need_jobs:
+            self._lease()
+        if renew and now >= self._next_renew:
+            self._renew(renew)
+            self._next_renew = now + self.lease_seconds / 3
+        with self.cond:
+            now = self.clock()
+            if self.done.is_set() and (not self.outbox or now > self._give_up_at):
+                return False
+            if (self.outbox and now >= self._next_send) or self._need_jobs(now):
+                return True
+            deadlines = [self._next_renew if renew else now + 1.0, now + 1.0]
+            if self.outbox:
+                deadlines.append(self._next_send)
+            if not self.ready:
+                deadlines.append(self._next_poll)
+            self.cond.wait(max(0.0, min(deadlines) - self.clock()))
+        return True
+
+    def _need_jobs(self, now: float) -> bool:
+        """(Under self.cond.) Time to ask for leases: none in hand ahead of the running job."""
+        return (not self.stopping.is_set() and not self.done.is_set() and not self.ready
+                and now >= self._next_poll and self._room() > 0)
+
+    def _room(self) -> int:
+        """How many jobs to ask for: about BATCH_SECONDS of work, within max_jobs."""
+        average = self.stats.job_seconds / self.stats.jobs if self.stats.jobs else 0.0
+        want = 1 if average == 0 else max(1, min(p.MAX_BATCH, int(BATCH_SECONDS / average)))
+        if self.max_jobs is not None:
+            in_hand = len(self.ready) + (self.running is not None)
+            want = min(want, self.max_jobs - self.stats.jobs - in_hand)
+        return want
+
+    def _query(self, key: str, message: dict[str, Any]) -> dict[str, Any] | None:
+        """One request to the coordinator: its reply, or None if none came (coordinator away)."""
+        replies = self.session.get(
+            key, payload=p.encode(message), congestion_control=zenoh.CongestionControl.BLOCK,
+            timeout=QUERY_TIMEOUT,
+        )
+        for reply in replies:
+            if reply.ok is not None:
+                if self._reported_unreachable:
+                    log.info("the coordinator answers again")
+                self._reported_unreachable = False
+                return json.loads(reply.ok.payload.to_bytes())
+            log.error("coordinator refused %s: %s", key, reply.err.payload.to_string())
+            return {}
+        if not self._reported_unreachable:
+            log.warning("no coordinator answers on %s; retrying", key)
+            self._reported_unreachable = True
+        return None
+
+    def _lease(self) -> None:
+        with self.cond:
+            want = self._room()
+        reply = self._query(p.KEY_LEASE, {"worker": self.id, "max": want})
+        with self.cond:
+            if not reply:
+                self._next_poll = self.clock() + 1.0
+                return
+            self.lease_seconds = float(reply.get("lease_seconds", self.lease_seconds))
+            self.ready.extend(Held(item["lease"], item["job_id"], item["job"]) for item in reply["leases"])
+            if not reply["leases"]:
+                self._next_poll = self.clock() + float(reply.get("retry_after", 1.0))
+            self.cond.notify_all()
+
+    def _send(self, batch: list[dict[str, Any]]) -> None:
         reply = self._query(p.KEY_RESULT, {"worker": self.id, "outcomes": batch})
-        if reply is None or "acks" not in reply:
-            self._send_backoff = min(5.0, max(0.2, self._send_backoff * 2))
-            self._next_send = self.clock() + self._send_backoff
-            return
-        self._send_backoff = 0.0
-        for ack in reply["acks"]:
-            self.stats.acks[ack["status"]] = self.stats.acks.get(ack["status"], 0) + 1
-        del self.pending[: len(batch)]
+        with self.cond:
+            if reply is None or "acks" not in reply:
+                self._send_backoff = min(5.0, max(0.2, self._send_backoff * 2))
+                self._next_send = self.clock() + self._send_backoff
+                return
+            self._send_backoff = 0.0
+            for ack in reply["acks"]:
+                self.stats.acks[ack["status"]] = self.stats.acks.get(ack["status"], 0) + 1
+            del self.outbox[: len(batch)]
 
-    def _renew_loop(self) -> None:
-        """Renew the leases in hand every third of a lease, also while a long job runs."""
-        while not self.stopping.wait(self.lease_seconds / 3):
-            with self._lock:
-                leases = [h.lease for h in self.held] + ([self.running.lease] if self.running else [])
-            if not leases:
-                continue
-            reply = self._query(p.KEY_RENEW, {"worker": self.id, "leases": leases[: p.MAX_BATCH]})
-            lost = set(reply.get("lost", [])) if reply else set()
-            if lost:
-                log.warning("%d lease(s) lost to the coordinator; dropping them", len(lost))
-                with self._lock:
-                    self.held = [h for h in self.held if h.lease not in lost]
+    def _renew(self, leases: list[str]) -> None:
+        reply = self._query(p.KEY_RENEW, {"worker": self.id, "leases": leases[: p.MAX_BATCH]})
+        lost = set(reply.get("lost", [])) if reply else set()
+        if lost:
+            log.warning("%d lease(s) no longer ours; dropping the unstarted ones", len(lost))
+            with self.cond:
+                self.ready = deque(h for h in self.ready if h.lease not in lost)
 
-    def _shutdown(self, patience: float = 10.0) -> None:
-        """Hand back unstarted leases; send pending outcomes for up to ``patience`` seconds."""
-        with self._lock:
-            unstarted, self.held = [h.lease for h in self.held], []
+    def _hand_back(self) -> None:
+        """Leases not started go back to the queue at once (not after a lease timeout)."""
+        with self.cond:
+            unstarted = [h.lease for h in self.ready]
+            self.ready.clear()
         if unstarted:
             self._query(p.KEY_RELEASE, {"worker": self.id, "leases": unstarted})
-        give_up = self.clock() + patience
-        while self.pending and self.clock() < give_up:
-            self._send_outcomes()
-            if self.pending:
-                time.sleep(min(self._send_backoff, max(0.0, give_up - self.clock())))
-        if self.pending:
-            log.warning("%d outcome(s) not acknowledged; their jobs will be re-leased", len(self.pending))
+        if self.outbox:
+            log.warning("%d outcome(s) not acknowledged; their jobs will be re-leased", len(self.outbox))

@@ -39,6 +39,8 @@ class WorkerSettings:
 def run_worker(settings: WorkerSettings, watch_parent: int | None = None) -> Stats:
     """Run one worker in this process until it is stopped, idle or done."""
     logging.basicConfig(level=settings.log_level, format="%(asctime)s %(name)s[%(process)d] %(message)s")
+    where = ", ".join(settings.zenoh.connect) or "a router found by scouting"
+    log.info("connecting to %s", where)
     with zenoh.open(settings.zenoh.to_config()) as session:
         worker = Worker(session, max_jobs=settings.max_jobs, idle_exit=settings.idle_exit)
         _stop_on_signals(worker)

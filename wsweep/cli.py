@@ -12,7 +12,9 @@ import argparse
 import importlib
 import sys
 
+from coordinator.store import StoreError
 from wcore.job import JobError
+from wsweep.client import ServiceError
 
 #: The subcommands, in the order ``wsweep --help`` lists them.
 COMMANDS = ("train", "run", "coordinator", "worker", "submit", "status", "results", "show", "plot", "replay")
@@ -41,6 +43,9 @@ def main(argv: list[str] | None = None) -> int:
     except (JobError, UsageError) as exc:
         print(f"wsweep {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except (ServiceError, StoreError) as exc:
+        print(f"wsweep {args.command}: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"wsweep {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -41,7 +41,9 @@ class RemoteService:
         )
         for reply in replies:
             if reply.ok is not None:
-                return json.loads(reply.ok.payload.to_bytes())
+                document = json.loads(reply.ok.payload.to_bytes())
+                document.pop("v", None)  # the protocol version, not part of the answer
+                return document
             text = reply.err.payload.to_bytes()
             try:
                 error = json.loads(text)["error"]
@@ -107,5 +109,10 @@ def parse_sweep_ref(text: str) -> int | str:
 
 
 def connect(options: ZenohOptions) -> zenoh.Session:
-    """A client session for a user command."""
-    return zenoh.open(options.with_defaults("client").to_config())
+    """A client session for a user command; fails at once, clearly, when nothing answers."""
+    options = options.with_defaults("client")
+    try:
+        return zenoh.open(options.to_config())
+    except zenoh.ZError as exc:
+        where = ", ".join(options.connect) or "any router found by scouting"
+        raise ServiceError(f"cannot connect to {where}: {exc} (is the coordinator running?)") from None

@@ -57,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
     if not coordinator.ready.wait(30):
         raise JobError("--db", f"the coordinator did not start on {args.db!r}")
     settings = WorkerSettings(
-        zenoh=ZenohOptions(mode="client", connect=[endpoint], multicast_scouting=False), log_level=level
+        zenoh=ZenohOptions(mode="client", connect=[endpoint], multicast_scouting=False, wait_for_router=True),
+        log_level=level,
     )
     ctx = multiprocessing.get_context("spawn")
     workers = [ctx.Process(target=run_worker, args=(settings, os.getpid()), name="wsweep-worker")

@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
     if args.max_jobs is not None and args.max_jobs < 1:
         raise JobError("--max-jobs", f"must be >= 1, got {args.max_jobs}")
     settings = WorkerSettings(
-        zenoh=options_from_args(args).with_defaults("client"),
+        zenoh=options_from_args(args).with_defaults("client", wait_for_router=True),
         max_jobs=args.max_jobs,
         idle_exit=args.idle_exit,
         log_level=log_level(args),

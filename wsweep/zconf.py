@@ -10,6 +10,7 @@ zenoh-python examples (``examples/common/common.py``).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from dataclasses import dataclass, field
 
@@ -28,6 +29,8 @@ class ZenohOptions:
     config_file: str | None = None
     cfg: list[str] = field(default_factory=list)
     multicast_scouting: bool = True
+    wait_for_router: bool = False
+    """Keep trying to connect at start (a worker started before its coordinator waits for it)."""
 
     def to_config(self) -> zenoh.Config:
         """The zenoh.Config these options describe; a bad value raises JobError naming the flag."""
@@ -47,6 +50,8 @@ class ZenohOptions:
             settings.append(("listen/endpoints", json.dumps(self.listen), "--listen"))
         if not self.multicast_scouting:
             settings.append(("scouting/multicast/enabled", "false", "--no-multicast-scouting"))
+        if self.wait_for_router:
+            settings.append(("connect/timeout_ms", "-1", "connect/timeout_ms"))
         for item in self.cfg:
             key, sep, value = item.partition(":")
             if not sep or not key:
@@ -59,15 +64,15 @@ class ZenohOptions:
                 raise JobError(flag, f"Zenoh rejects {key} = {value}: {exc}") from None
         return conf
 
-    def with_defaults(self, mode: str, listen: list[str] | None = None) -> ZenohOptions:
+    def with_defaults(self, mode: str, listen: list[str] | None = None, wait_for_router: bool = False) -> ZenohOptions:
         """A copy that uses ``mode`` and ``listen`` where the user gave none."""
-        return ZenohOptions(
+        return dataclasses.replace(
+            self,
             mode=self.mode or mode,
             connect=list(self.connect),
             listen=list(self.listen) or list(listen or []),
-            config_file=self.config_file,
             cfg=list(self.cfg),
-            multicast_scouting=self.multicast_scouting,
+            wait_for_router=wait_for_router,
         )
 
 

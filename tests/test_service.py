@@ -1,0 +1,144 @@
+"""The sweep service end to end: a real coordinator, real worker processes, Zenoh on loopback."""
+
+import json
+import signal
+import sqlite3
+import time
+
+import pytest
+
+from coordinator.store import Store
+from tests.service_helpers import tiny_grid, wait_for, wsweep
+from wcore.job import Job, Result
+from wcore.train import run_job
+
+
+def stored(db: str, sweep_id: int) -> list[sqlite3.Row]:
+    with Store(db, readonly=True) as store:
+        return store.db.execute(
+            "SELECT j.id, j.spec, j.attempts, r.body FROM jobs j LEFT JOIN results r ON r.job_id = j.id"
+            " WHERE j.sweep_id = ? ORDER BY j.id", (sweep_id,)
+        ).fetchall()
+
+
+def assert_one_exact_result_per_job(db: str, sweep_id: int, expected_jobs: int) -> None:
+    rows = stored(db, sweep_id)
+    assert len(rows) == expected_jobs
+    with Store(db, readonly=True) as store:
+        per_job = store.db.execute(
+            "SELECT job_id, COUNT(*) FROM results WHERE sweep_id = ? GROUP BY job_id", (sweep_id,)
+        ).fetchall()
+    assert len(per_job) == expected_jobs and all(n == 1 for _, n in per_job)
+    for row in rows:
+        assert row["body"] is not None, f"job {row['id']} has no result"
+        expected = run_job(Job.from_dict(json.loads(row["spec"])))
+        assert Result.from_dict(json.loads(row["body"])).science() == expected.science()
+
+
+def test_grid_sweep_with_two_workers_gives_the_results_of_train(cluster, tmp_path):
+    cluster.start_coordinator()
+    cluster.start_worker()
+    cluster.start_worker()
+    sweep_id = cluster.submit(tiny_grid(replicates=2))
+    status = cluster.wait_done(sweep_id)
+    assert status["counts"] == {"queued": 0, "leased": 0, "done": 8, "failed": 0}
+    assert_one_exact_result_per_job(cluster.db, sweep_id, 8)
+
+    # The stored job, trained by `wsweep train`, gives the stored result bit for bit.
+    row = stored(cluster.db, sweep_id)[0]
+    spec = tmp_path / "job.json"
+    spec.write_text(row["spec"])
+    train = wsweep("train", "--config", str(spec), "--json", check=True)
+    assert Result.from_dict(json.loads(train.stdout)).science() == Result.from_dict(json.loads(row["body"])).science()
+
+
+def test_results_over_zenoh_equal_results_from_the_file(cluster):
+    cluster.start_coordinator()
+    cluster.start_worker()
+    sweep_id = cluster.submit(tiny_grid())
+    cluster.wait_done(sweep_id)
+    remote = wsweep("results", str(sweep_id), "--json", *cluster.connect_args, check=True)
+    local = wsweep("results", "latest", "--json", "--db", cluster.db, check=True)
+    assert json.loads(remote.stdout) == json.loads(local.stdout)
+    rows = json.loads(local.stdout)["rows"]
+    assert len(rows) == 4
+    assert [r["F"] for r in rows] == sorted((r["F"] for r in rows), reverse=True)
+    csv = wsweep("results", "latest", "--csv", "--db", cluster.db, check=True).stdout.splitlines()
+    assert len(csv) == 5 and csv[0].startswith("rank,point")
+    text = wsweep("results", "latest", "--db", cluster.db, check=True).stdout
+    assert "Best foragers" in text and "Best predator-avoiders" in text
+
+
+def test_status_json_and_latest(cluster):
+    cluster.start_coordinator()
+    cluster.start_worker()
+    sweep_id = cluster.submit(tiny_grid())
+    cluster.wait_done(sweep_id)
+    status = json.loads(wsweep("status", "latest", "--json", *cluster.connect_args, check=True).stdout)
+    (sweep,) = status["sweeps"]
+    assert sweep["id"] == sweep_id and sweep["state"] == "done" and sweep["total"] == 4
+    assert sweep["counts"]["done"] == 4
+    assert len(status["workers"]) == 1
+
+
+def test_a_worker_killed_mid_job_loses_nothing_and_duplicates_nothing(cluster):
+    cluster.start_coordinator()
+    victim = cluster.start_worker()
+    # Three jobs of about a second each.
+    sweep_id = cluster.submit(tiny_grid(training={"q_steps": 6_000_000, "w_steps": 2_000_000, "test_steps": 1000},
+                                        grid={"rewards.r1": [0.3, 0.5, 0.7]}))
+    wait_for(lambda: cluster.sweep_status(sweep_id)["counts"]["leased"] >= 1, 60, what="a job to be leased")
+    time.sleep(0.3)
+    cluster.kill(victim, signal.SIGKILL)
+    cluster.start_worker()
+    cluster.wait_done(sweep_id)
+    assert_one_exact_result_per_job(cluster.db, sweep_id, 3)
+    with Store(cluster.db, readonly=True) as store:
+        outcomes = [r[0] for r in store.db.execute("SELECT outcome FROM attempts")]
+    assert "lapsed" in outcomes
+
+
+def test_a_coordinator_restarted_mid_sweep_carries_on_to_the_same_results(cluster):
+    cluster.start_coordinator()
+    cluster.start_worker()
+    cluster.start_worker()
+    sweep_id = cluster.submit(tiny_grid(training={"q_steps": 1_500_000, "w_steps": 500_000, "test_steps": 1000},
+                                        grid={"rewards.r1": [0.1, 0.3, 0.5, 0.7, 0.9], "rewards.r3": [0.1, 0.3]}))
+    wait_for(lambda: cluster.sweep_status(sweep_id)["counts"]["done"] >= 2, 60, what="two results")
+    cluster.kill(cluster.coordinator, signal.SIGKILL)
+    time.sleep(1.0)
+    cluster.start_coordinator()
+    cluster.wait_done(sweep_id)
+    assert_one_exact_result_per_job(cluster.db, sweep_id, 10)
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"grid": {"rewards.r1": []}}, "grid.rewards.r1"),
+        ({"world": {"size": -3}}, "world.size"),
+        ({"replicates": "two"}, "replicates"),
+        ({"colour": "blue"}, "colour"),
+    ],
+)
+def test_invalid_configs_are_rejected_naming_the_field_and_nothing_is_stored(cluster, change, field):
+    cluster.start_coordinator()
+    path = cluster.tmp / "bad.yaml"
+    path.write_text(json.dumps(tiny_grid(**change)))
+    proc = wsweep("submit", str(path), *cluster.connect_args)
+    assert proc.returncode == 2, proc.stderr
+    assert field in proc.stderr
+    assert cluster.service.status(None)["sweeps"] == []
+
+
+def test_embedded_run_prints_the_ranked_tables_and_keeps_the_store(tmp_path):
+    db = tmp_path / "run.db"
+    proc = wsweep("run", "configs/quick.yaml", "--workers", "2", "--db", str(db),
+                  "--set", "training.q_steps=2000", "--set", "training.w_steps=2000", "--set", "training.test_steps=500",
+                  check=True)
+    assert "Best foragers (highest F)" in proc.stdout
+    assert "Best predator-avoiders" in proc.stdout
+    with Store(str(db), readonly=True) as store:
+        (sweep,) = store.sweeps()
+        assert sweep["state"] == "done"
+        assert store.counts(sweep["id"])["done"] == 16
