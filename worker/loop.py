@@ -252,6 +252,8 @@ class Worker:
                 self._next_poll = self.clock() + 1.0
                 return
             self.lease_seconds = float(reply.get("lease_seconds", self.lease_seconds))
+            # The first renewal was planned from the default lease: renew in time for this one.
+            self._next_renew = min(self._next_renew, self.clock() + self.lease_seconds / 3)
             self.ready.extend(Held(item["lease"], item["job_id"], item["job"]) for item in reply["leases"])
             if not reply["leases"]:
                 self._next_poll = self.clock() + float(reply.get("retry_after", 1.0))
