@@ -45,7 +45,8 @@ def advance(store: Store, sweep: Any, now: float) -> bool:
     points = json.loads(current["points"])
     if current["fitness"] is not None or store.open_points(sweep["id"], points):
         return False
-    by_point = store.point_fitness(sweep["id"])
+    # statistics.fmean sums exactly: the mean does not depend on the order results came in.
+    by_point = {point: statistics.fmean(values) for point, values in store.point_fitness(sweep["id"]).items()}
     fitness = [by_point.get(point) for point in points]
     known = [f for f in fitness if f is not None]
     g = current["generation"]

@@ -481,16 +481,16 @@ class Store:
             (sweep_id, *points),
         ).fetchone()[0]
 
-    def point_fitness(self, sweep_id: int) -> dict[int, float]:
-        """Mean fitness over the stored results of each point of a sweep."""
-        return {
-            row[0]: row[1]
-            for row in self.db.execute(
-                "SELECT j.point, AVG(r.fitness) FROM results r JOIN jobs j ON j.id = r.job_id"
-                " WHERE r.sweep_id = ? GROUP BY j.point",
-                (sweep_id,),
-            )
-        }
+    def point_fitness(self, sweep_id: int) -> dict[int, list[float]]:
+        """The stored fitnesses of each point of a sweep, in replicate order."""
+        fitness: dict[int, list[float]] = {}
+        for point, value in self.db.execute(
+            "SELECT j.point, r.fitness FROM results r JOIN jobs j ON j.id = r.job_id"
+            " WHERE r.sweep_id = ? ORDER BY j.point, j.replicate",
+            (sweep_id,),
+        ):
+            fitness.setdefault(point, []).append(value)
+        return fitness
 
 
 def _explain(exc: sqlite3.DatabaseError) -> str:
