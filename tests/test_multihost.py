@@ -1,0 +1,201 @@
+"""The service on several hosts: each a network namespace with its own address on a bridged LAN.
+
+The coordinator runs on one host, workers on two others, and the user's
+commands on a fourth; all talk over TCP to ``tcp/10.213.7.1:7447``.  A worker
+host's cable is pulled (its bridge port goes down) for longer than a lease,
+and plugged back in, or never.  The coordinator runs with ``--lease-seconds 3``:
+a cut worker's leases end by timeout after 3 s, while its liveliness token
+disappears only when Zenoh's own session lease (about 10 s) runs out.
+
+Needs root and ``ip`` (iproute2); skipped with the reason otherwise.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import sqlite3
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from coordinator.store import Store
+from tests import netns
+from tests.service_helpers import ROOT, tiny_grid, wait_for
+from wcore.job import Job, Result
+from wcore.train import run_job
+
+REASON = netns.unavailable()
+pytestmark = pytest.mark.skipif(REASON is not None, reason=f"multi-host tests: {REASON}")
+
+LEASE_SECONDS = 3
+PORT = 7447
+
+
+class LanCluster:
+    """A coordinator host, worker hosts and a user's host on one NetLab."""
+
+    def __init__(self, lab: netns.NetLab, tmp: Path, workers: int = 2):
+        self.lab = lab
+        self.tmp = tmp
+        self.db = str(tmp / "sweeps.db")
+        self.coordinator_host = lab.add_host("coord")
+        self.worker_hosts = [lab.add_host(f"work{k + 1}") for k in range(workers)]
+        self.user_host = lab.add_host("desk")
+        self.endpoint = f"tcp/{self.coordinator_host.address}:{PORT}"
+        self.connect = ["--connect", self.endpoint, "--no-multicast-scouting"]
+        self.worker_ids: dict[str, str] = {}
+
+    def start(self) -> None:
+        """The coordinator and one worker process on each worker host; returns once all are connected."""
+        self.lab.spawn(self.coordinator_host,
+                       ["-m", "wsweep", "coordinator", "--listen", self.endpoint, "--no-multicast-scouting",
+                        "--db", self.db, "--lease-seconds", str(LEASE_SECONDS), "-v"],
+                       "coordinator.log", cwd=ROOT)
+        for host in self.worker_hosts:
+            self.lab.spawn(host, ["-m", "wsweep", "worker", *self.connect, "--procs", "1", "-v"],
+                           f"{host.name}.log", cwd=ROOT)
+        for host in self.worker_hosts:
+            self.worker_ids[host.name] = wait_for(lambda h=host: self._started_id(h), 120, 0.2,
+                                                  f"the worker on {host.name} to start")
+        wait_for(lambda: set(self.worker_ids.values()) <= set(self.status()["workers"]), 120, 0.5,
+                 "the coordinator to see every worker")
+
+    def _started_id(self, host: netns.Host) -> str | None:
+        match = re.search(r"worker (\S+) started", (self.tmp / f"{host.name}.log").read_text(errors="replace"))
+        return match.group(1) if match else None
+
+    def wsweep(self, *args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+        """A user command, run on the user's host."""
+        return self.lab.run(self.user_host, ["-m", "wsweep", *args], timeout=timeout, cwd=ROOT)
+
+    def submit(self, config: dict[str, Any]) -> int:
+        path = self.tmp / "sweep.yaml"
+        path.write_text(json.dumps(config))
+        proc = self.wsweep("submit", str(path), *self.connect)
+        assert proc.returncode == 0, proc.stderr
+        return int(proc.stdout.strip().splitlines()[-1])
+
+    def status(self) -> dict[str, Any]:
+        """``wsweep status --json`` over the LAN; an empty document if the coordinator does not answer."""
+        proc = self.wsweep("status", "--json", *self.connect)
+        return json.loads(proc.stdout) if proc.returncode == 0 else {"sweeps": [], "workers": [], "counters": {}}
+
+    def rows(self, sql: str, *args: Any) -> list[sqlite3.Row]:
+        """A query on the store file (the test reads it directly, read-only)."""
+        with Store(self.db, readonly=True) as store:
+            return store.db.execute(sql, args).fetchall()
+
+    def done(self, sweep_id: int) -> bool:
+        return self.rows("SELECT state FROM sweeps WHERE id = ?", sweep_id)[0]["state"] == "done"
+
+    def renewed_lease(self, host: netns.Host) -> int | None:
+        """A job leased to the host's worker whose lease it has renewed (so it surely holds it)."""
+        rows = self.rows(
+            "SELECT j.id FROM jobs j JOIN attempts a ON a.lease = j.lease"
+            " WHERE j.state = 'leased' AND j.worker = ? AND j.deadline > a.started + ? + 0.2",
+            self.worker_ids[host.name], LEASE_SECONDS,
+        )
+        return rows[0]["id"] if rows else None
+
+    def logs(self) -> str:
+        return "\n".join(f"--- {p.name}\n{p.read_text(errors='replace')[-3000:]}"
+                         for p in sorted(self.tmp.glob("*.log")))
+
+
+@pytest.fixture
+def lan(tmp_path, request):
+    with netns.NetLab(tmp_path) as lab:
+        cluster = LanCluster(lab, tmp_path)
+        try:
+            yield cluster
+        finally:
+            if getattr(request.node, "rep_call", None) is not None and request.node.rep_call.failed:
+                print(cluster.logs())
+    assert not [name for name in netns.ip("netns", "list").split() if name.startswith(lab.tag)]
+
+
+def two_second_jobs() -> dict[str, Any]:
+    """Four jobs of a second or two: long enough to be caught mid-job by a cut."""
+    return tiny_grid(training={"q_steps": 12_000_000, "w_steps": 4_000_000, "test_steps": 1000})
+
+
+def assert_one_exact_result_per_job(lan: LanCluster, sweep_id: int, jobs: int) -> None:
+    rows = lan.rows("SELECT j.id, j.state, j.spec, r.body FROM jobs j LEFT JOIN results r ON r.job_id = j.id"
+                    " WHERE j.sweep_id = ? ORDER BY j.id", sweep_id)
+    assert len(rows) == jobs and all(row["state"] == "done" for row in rows)
+    per_job = lan.rows("SELECT job_id, COUNT(*) AS n FROM results WHERE sweep_id = ? GROUP BY job_id", sweep_id)
+    assert len(per_job) == jobs and all(row["n"] == 1 for row in per_job)
+    for row in rows:
+        expected = run_job(Job.from_dict(json.loads(row["spec"])))
+        assert Result.from_dict(json.loads(row["body"])).science() == expected.science(), f"job {row['id']}"
+
+
+def test_the_lab_hosts_are_separate_machines(lan):
+    """Each host has its own address and reaches the others over the LAN, not over a shared loopback."""
+    coord, work, _ = lan.coordinator_host, lan.worker_hosts[0], lan.user_host
+    listen = (f"import socket; s = socket.socket(); s.bind(('{coord.address}', {PORT})); s.listen();"
+              " print('up', flush=True); s.accept()")
+    server = lan.lab.spawn(coord, ["-c", listen], "listener.log")
+    wait_for(lambda: "up" in (lan.tmp / "listener.log").read_text(), 30, what="the listener")
+    probe = "import socket, sys; socket.create_connection((sys.argv[1], {port}), timeout=2); print('connected')"
+    over_lan = lan.lab.run(work, ["-c", probe.format(port=PORT), coord.address])
+    assert over_lan.stdout.strip() == "connected", over_lan.stderr
+    over_loopback = lan.lab.run(work, ["-c", probe.format(port=PORT), "127.0.0.1"])
+    assert over_loopback.returncode != 0  # nothing listens on the worker host's own loopback
+    server.wait(10)
+    assert f"inet {work.address}/24" in netns.ip("-n", work.namespace, "addr", "show", "eth0")
+
+
+def test_workers_on_two_hosts_run_a_grid_sweep_to_completion(lan):
+    lan.start()
+    sweep_id = lan.submit(tiny_grid(replicates=2, training={"q_steps": 3_000_000, "w_steps": 1_000_000,
+                                                            "test_steps": 1000}))
+    wait_for(lambda: lan.done(sweep_id), 120, 0.2, "the sweep to finish")
+    assert_one_exact_result_per_job(lan, sweep_id, 8)
+    by_worker = {row["worker"] for row in lan.rows("SELECT worker FROM results WHERE sweep_id = ?", sweep_id)}
+    assert by_worker == set(lan.worker_ids.values())  # both hosts did some of the work
+    outcomes = {row["outcome"] for row in lan.rows("SELECT outcome FROM attempts")}
+    assert outcomes == {"stored"}  # a clean run: no lease lapsed, nothing retried
+    status = lan.status()
+    assert status["sweeps"][0]["state"] == "done" and status["counters"] == {}
+
+
+def test_a_host_cut_off_for_longer_than_a_lease_has_its_jobs_re_leased_and_its_late_results_ignored(lan):
+    lan.start()
+    cut, other = lan.worker_hosts
+    cut_id, other_id = lan.worker_ids[cut.name], lan.worker_ids[other.name]
+    sweep_id = lan.submit(two_second_jobs())
+    job_id = wait_for(lambda: lan.renewed_lease(cut), 120, 0.05, f"{cut.name} to hold a job")
+    lan.lab.cut(cut)
+    # Its lease times out (3 s) and the job runs elsewhere; only Zenoh's session lease removes the host.
+    wait_for(lambda: lan.done(sweep_id), 120, 0.2, "the sweep to finish without the cut host")
+    wait_for(lambda: cut_id not in lan.status()["workers"], 120, 0.5, "the cut host's liveliness token to vanish")
+    lan.lab.restore(cut)
+    # Back on the LAN, the worker reconnects and sends the result it computed meanwhile: ignored, counted.
+    counters = wait_for(lambda: (c := lan.status()["counters"]).get("late_outcomes", 0)
+                        + c.get("duplicate_outcomes", 0) >= 1 and c, 120, 0.5, "the late result to be counted")
+    wait_for(lambda: cut_id in lan.status()["workers"], 120, 0.5, "the restored host to be seen again")
+
+    assert_one_exact_result_per_job(lan, sweep_id, 4)
+    attempts = lan.rows("SELECT worker, outcome FROM attempts WHERE job_id = ? ORDER BY started", job_id)
+    assert [(a["worker"], a["outcome"]) for a in attempts] == [(cut_id, "lapsed"), (other_id, "stored")]
+    assert lan.rows("SELECT worker FROM results WHERE job_id = ?", job_id)[0]["worker"] == other_id
+    assert counters.get("rejected_outcomes", 0) == 0
+
+
+def test_a_host_cut_off_for_good_does_not_stop_the_sweep(lan):
+    lan.start()
+    cut, other = lan.worker_hosts
+    cut_id = lan.worker_ids[cut.name]
+    sweep_id = lan.submit(two_second_jobs())
+    job_id = wait_for(lambda: lan.renewed_lease(cut), 120, 0.05, f"{cut.name} to hold a job")
+    lan.lab.cut(cut)
+    wait_for(lambda: lan.done(sweep_id), 120, 0.2, "the sweep to finish without the cut host")
+    assert_one_exact_result_per_job(lan, sweep_id, 4)
+    assert lan.rows("SELECT outcome FROM attempts WHERE job_id = ? ORDER BY started", job_id)[0]["outcome"] == "lapsed"
+    assert {row["worker"] for row in lan.rows("SELECT worker FROM results")} == {lan.worker_ids[other.name]}
+    wait_for(lambda: cut_id not in (s := lan.status())["workers"] and s, 120, 0.5,
+             "the cut host's liveliness token to vanish")
