@@ -27,12 +27,13 @@ writable, or ``NUMBA_CACHE_DIR``).
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import numba
 import numpy as np
 
-from wcore.job import EVENTS, N_ACTIONS, N_FULL_STATES, SENSES, Job
+from wcore.job import EVENTS, N_ACTIONS, N_FULL_STATES, SENSES, Agent, Job, World
 from wcore.rng import below, initial_state, uniform
 from wcore.wlearning import Outcome, agent_reward
 from wcore.world import (
@@ -74,8 +75,13 @@ class KernelAgents(NamedTuple):
 
 
 def world_tables(job: Job) -> KernelWorld:
-    """Precompute the direction, visibility and nest-sense tables of the job's world."""
-    w = job.world
+    """The direction, visibility and nest-sense tables of the job's world (computed once per world)."""
+    return _world_tables(job.world)
+
+
+@functools.lru_cache(maxsize=64)
+def _world_tables(w: World) -> KernelWorld:
+    # Cached and shared between jobs: the kernel only reads these arrays.
     size, span = w.size, 2 * w.size - 1
     unseen = _sight_key(w.radius + 1, NONE)
     sight = np.full(2 * span * span, unseen, dtype=np.int64)
@@ -104,18 +110,24 @@ def _wrap(d: int, size: int) -> int:
 
 
 def agent_tables(job: Job) -> KernelAgents:
-    """Flatten the job's agents: W offsets, full-state maps and reward tables."""
-    sizes = [a.n_states for a in job.agents]
+    """Flatten the job's agents: W offsets, full-state maps and reward tables (once per collection)."""
+    return _agent_tables(job.agents)
+
+
+@functools.lru_cache(maxsize=64)
+def _agent_tables(collection: tuple[Agent, ...]) -> KernelAgents:
+    # Cached and shared between jobs: the kernel only reads these arrays.
+    sizes = [a.n_states for a in collection]
     w_offset = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
     x = np.arange(N_FULL_STATES)
     digits = {"i": x // 1000, "n": x // 100 % 10, "f": x // 10 % 10, "p": x % 10}
-    state_map = np.zeros((len(job.agents), N_FULL_STATES), dtype=np.int64)
-    for i, agent in enumerate(job.agents):
+    state_map = np.zeros((len(collection), N_FULL_STATES), dtype=np.int64)
+    for i, agent in enumerate(collection):
         for sense in agent.senses:  # mixed radix in listed order, as wlearning.agent_state
             state_map[i] = state_map[i] * SENSES[sense] + digits[sense]
     masks = range(1 << len(EVENTS))
-    reward_table = np.array([[agent_reward(a, m) for m in masks] for a in job.agents], dtype=np.float64)
-    return KernelAgents(len(job.agents), w_offset, state_map, reward_table)
+    reward_table = np.array([[agent_reward(a, m) for m in masks] for a in collection], dtype=np.float64)
+    return KernelAgents(len(collection), w_offset, state_map, reward_table)
 
 
 def run(job: Job) -> Outcome:

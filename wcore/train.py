@@ -68,8 +68,8 @@ def owner_map(job: Job, W: list[list[float]]) -> tuple[int, ...]:
     state_map = agent_tables(job).state_map
     ws = np.array([np.asarray(w)[state_map[i]] for i, w in enumerate(W)])
     owners = np.argmax(ws, axis=0)  # the first maximum: ties to the lowest index
-    n = np.arange(N_FULL_STATES) // 100 % 10
-    return tuple(int(o) for o in np.where(n == NONE, -1, owners))
+    owners[np.arange(N_FULL_STATES) // 100 % 10 == NONE] = -1
+    return tuple(owners.tolist())
 
 
 def shares(owners: tuple[int, ...], n_agents: int) -> tuple[float, ...]:
