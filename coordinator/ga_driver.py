@@ -21,7 +21,7 @@ from typing import Any
 
 from coordinator.store import NewJob, Store
 from wcore import ga
-from wcore.sweep import SweepConfig, parse_sweep
+from wcore.sweep import SweepConfig
 
 log = logging.getLogger("wsweep.coordinator")
 
@@ -35,12 +35,11 @@ def start(store: Store, config: SweepConfig, source: str, now: float) -> int:
     return sweep_id
 
 
-def advance(store: Store, sweep: Any, now: float) -> bool:
+def advance(store: Store, sweep: Any, config: SweepConfig, now: float) -> bool:
     """Complete the current generation if all its jobs ended, and breed the next.
 
     Returns True when new jobs were queued.
     """
-    config = parse_sweep(json.loads(sweep["config"]))
     current = store.generations(sweep["id"])[-1]
     points = json.loads(current["points"])
     if current["fitness"] is not None or store.open_points(sweep["id"], points):

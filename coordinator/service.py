@@ -21,9 +21,9 @@ from typing import Any
 
 import zenoh
 
-from coordinator import ga_driver
+from coordinator import ga_driver, grid_driver
 from coordinator.report import sweep_report, sweep_summary
-from coordinator.store import NewJob, Store
+from coordinator.store import Store
 from wcore.config import load_yaml
 from wcore.job import Job, JobError, Result
 from wcore.sweep import SweepConfig, parse_sweep
@@ -48,6 +48,7 @@ class Coordinator:
         self.clock = clock
         self.inbox: queue.Queue = queue.Queue()
         self.workers: set[str] = set()
+        self.configs: dict[int, SweepConfig] = {}
         self.stopping = threading.Event()
         self.ready = threading.Event()
         self.store: Store | None = None
@@ -153,17 +154,20 @@ class Coordinator:
         now = self.clock()
         with self.store.transaction() as db:
             db.execute("UPDATE jobs SET deadline = ? WHERE state = 'leased'", (now + self.lease_seconds,))
-        self._advance_sweeps()
 
     def _advance_sweeps(self) -> None:
+        """Let each running sweep queue what comes next (a grid's next chunk, a GA's next generation)."""
         for sweep in self.store.running_sweeps():
-            if sweep["kind"] == "ga":
-                if ga_driver.advance(self.store, sweep, self.clock()):
-                    self._wake()
-            elif self.store.open_jobs(sweep["id"]) == 0:
-                with self.store.transaction():
-                    self.store.finish_sweep(sweep["id"], self.clock())
-                log.info("sweep %d (%s) finished", sweep["id"], sweep["name"])
+            config = self._config(sweep)
+            driver = ga_driver if sweep["kind"] == "ga" else grid_driver
+            if driver.advance(self.store, sweep, config, self.clock()):
+                self._wake()
+
+    def _config(self, sweep: Any) -> SweepConfig:
+        """A running sweep's parsed config, parsed once."""
+        if sweep["id"] not in self.configs:
+            self.configs[sweep["id"]] = parse_sweep(json.loads(sweep["config"]))
+        return self.configs[sweep["id"]]
 
     def _wake(self) -> None:
         self.wake_publisher.put(p.encode({}))
@@ -273,16 +277,8 @@ def parse_sweep_text(text: str, source: str, overrides: list[str]) -> SweepConfi
 
 def submit_sweep(store: Store, config: SweepConfig, source: str, now: float) -> int:
     """Store a validated sweep and its first jobs; returns its id."""
-    max_attempts = config.retries + 1
-    if config.kind == "ga":
-        return ga_driver.start(store, config, source, now)
-
-    def jobs():
-        for point, params in enumerate(config.grid_points()):
-            for replicate in range(config.replicates):
-                yield NewJob(point, replicate, params, config.job(params, replicate).to_dict())
-
-    return store.add_sweep(config.name, config.kind, config.to_dict(), source, config.n_jobs, jobs(), max_attempts, now)
+    driver = ga_driver if config.kind == "ga" else grid_driver
+    return driver.start(store, config, source, now)
 
 
 def status_document(store: Store, sweeps: list[Any], workers: list[str]) -> dict[str, Any]:

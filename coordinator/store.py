@@ -95,6 +95,11 @@ MIGRATIONS: tuple[str, ...] = (
         value  INTEGER NOT NULL
     );
     """,
+    """
+    -- Grid sweeps queue their jobs a chunk at a time: points whose jobs are in the store.
+    -- NULL: every job was stored at submission.
+    ALTER TABLE sweeps ADD COLUMN materialized INTEGER;
+    """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 
@@ -193,22 +198,23 @@ class Store:
 
     # -- sweeps -----------------------------------------------------------------
 
-    def add_sweep(self, name: str, kind: str, config: dict[str, Any], source: str, total: int,
-                  jobs: Iterable[NewJob], max_attempts: int, now: float | None = None) -> int:
-        """Store a sweep and its jobs, streamed (never all in memory), in one transaction."""
-        now = time.time() if now is None else now
-        with self.transaction():
-            sweep_id = self.insert_sweep(name, kind, config, source, total, now)
-            self.insert_jobs(sweep_id, jobs, max_attempts, now)
-        return sweep_id
-
-    def insert_sweep(self, name: str, kind: str, config: dict[str, Any], source: str, total: int, now: float) -> int:
+    def insert_sweep(self, name: str, kind: str, config: dict[str, Any], source: str, total: int, now: float,
+                     materialized: int | None = None) -> int:
         """Inside a transaction: a new running sweep; returns its id."""
         cur = self.db.execute(
-            "INSERT INTO sweeps (name, kind, config, source, state, total, created) VALUES (?,?,?,?,?,?,?)",
-            (name, kind, json.dumps(config), source, "running", total, now),
+            "INSERT INTO sweeps (name, kind, config, source, state, total, created, materialized)"
+            " VALUES (?,?,?,?,?,?,?,?)",
+            (name, kind, json.dumps(config), source, "running", total, now, materialized),
         )
         return cur.lastrowid
+
+    def set_materialized(self, sweep_id: int, points: int) -> None:
+        """Inside a transaction: the grid's first ``points`` points now have their jobs stored."""
+        self.db.execute("UPDATE sweeps SET materialized = ? WHERE id = ?", (points, sweep_id))
+
+    def queued_jobs(self) -> int:
+        """Jobs waiting in the queue, all sweeps together."""
+        return self.db.execute("SELECT COUNT(*) FROM jobs WHERE state = 'queued'").fetchone()[0]
 
     def insert_jobs(self, sweep_id: int, jobs: Iterable[NewJob], max_attempts: int, now: float) -> None:
         """Inside a transaction: queue new jobs."""

@@ -1,0 +1,69 @@
+"""Runs a grid sweep (paper 4.2) on the store: its jobs are queued a chunk at a time.
+
+A grid of any size is submitted at once: the sweep row records how many of
+its points have their jobs in the store (``materialized``), and the
+coordinator queues the next chunk whenever fewer than :data:`LOW_WATER` jobs
+wait in the queue — in the same transaction as the count, so a coordinator
+killed at any moment carries on from the last chunk it queued.  Neither the
+coordinator's memory nor the queue grows with the size of the grid.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+from typing import Any
+
+from coordinator.store import NewJob, Store
+from wcore.sweep import SweepConfig
+
+log = logging.getLogger("wsweep.coordinator")
+
+#: Points queued at a time, and the queue length below which the next chunk is queued.
+CHUNK = 1000
+LOW_WATER = 4000
+
+
+def start(store: Store, config: SweepConfig, source: str, now: float) -> int:
+    """Store a grid sweep with its first chunk of jobs; returns the sweep id."""
+    with store.transaction():
+        sweep_id = store.insert_sweep(config.name, config.kind, config.to_dict(), source, config.n_jobs, now,
+                                      materialized=0)
+        _queue_chunk(store, config, sweep_id, 0, now)
+    return sweep_id
+
+
+def advance(store: Store, sweep: Any, config: SweepConfig, now: float) -> bool:
+    """Queue the next chunk if the queue runs low; finish the sweep when every job ended.
+
+    Returns True when new jobs were queued.
+    """
+    done_points = sweep["materialized"]
+    if done_points is not None and done_points < config.n_points:
+        if store.queued_jobs() >= LOW_WATER:
+            return False
+        with store.transaction():
+            _queue_chunk(store, config, sweep["id"], done_points, now)
+        return True
+    if store.open_jobs(sweep["id"]) == 0:
+        with store.transaction():
+            store.finish_sweep(sweep["id"], now)
+        log.info("sweep %d (%s) finished", sweep["id"], sweep["name"])
+    return False
+
+
+def _queue_chunk(store: Store, config: SweepConfig, sweep_id: int, first: int, now: float) -> None:
+    """Inside a transaction: jobs for points first .. first+CHUNK-1, and the new count."""
+    last = min(config.n_points, first + CHUNK)
+    points = itertools.islice(config.grid_points(), first, last)
+    store.insert_jobs(
+        sweep_id,
+        (
+            NewJob(first + k, replicate, params, config.job(params, replicate).to_dict())
+            for k, params in enumerate(points)
+            for replicate in range(config.replicates)
+        ),
+        config.retries + 1,
+        now,
+    )
+    store.set_materialized(sweep_id, last)
