@@ -13,13 +13,14 @@ import logging
 import multiprocessing
 import os
 import socket
+import sys
 import threading
 
 from coordinator.service import Coordinator
 from wcore.job import JobError
 from worker.pool import WorkerSettings, run_worker
 from wsweep.args import add_overrides, add_verbosity
-from wsweep.client import RemoteService, connect
+from wsweep.client import RemoteService, ServiceError, connect
 from wsweep.cmd_results import print_results
 from wsweep.sweeps import read_config, submit, wait
 from wsweep.zconf import ZenohOptions
@@ -71,8 +72,12 @@ def run(args: argparse.Namespace) -> int:
             sweep_id = submit(remote, args.config, text, args.overrides)
             print(f"sweep {sweep_id} '{config.name}': {config.n_jobs} jobs on {args.workers} local workers, "
                   f"store {args.db}", flush=True)
-            wait(remote, sweep_id)
+            wait(remote, sweep_id, check=lambda: _check_workers(workers))
             print_results(remote.results(sweep_id), "F", args.top)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: the store {args.db} keeps the sweep; carry it on with "
+              f"'wsweep coordinator --db {args.db}' and 'wsweep worker'", file=sys.stderr)
+        raise
     finally:
         for process in workers:
             if process.is_alive():
@@ -82,6 +87,12 @@ def run(args: argparse.Namespace) -> int:
         coordinator.stop()
         serving.join(15)
     return 0
+
+
+def _check_workers(workers: list[multiprocessing.Process]) -> None:
+    if not any(process.is_alive() for process in workers):
+        codes = ", ".join(str(process.exitcode) for process in workers)
+        raise ServiceError(f"every local worker process exited (exit codes {codes}); run with -v to see why")
 
 
 def _free_port() -> int:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 from coordinator.service import parse_sweep_text
@@ -28,10 +29,16 @@ def submit(service: RemoteService, path: str, text: str, overrides: list[str]) -
     return service.submit(text, path, overrides)["sweep_id"]
 
 
-def wait(service: RemoteService, sweep_id: int, poll: float = 0.5, progress: Progress | None = None) -> dict[str, Any]:
-    """Poll the sweep's status until it is no longer running; returns its last status."""
+def wait(service: RemoteService, sweep_id: int, poll: float = 0.5, progress: Progress | None = None,
+         check: Callable[[], None] | None = None) -> dict[str, Any]:
+    """Poll the sweep's status until it is no longer running; returns its last status.
+
+    ``check`` is called at every poll and may raise to stop waiting.
+    """
     progress = progress or Progress()
     while True:
+        if check is not None:
+            check()
         status = service.status(sweep_id)
         sweep = status["sweeps"][0]
         progress.update(sweep, len(status["workers"]))
