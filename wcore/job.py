@@ -14,10 +14,14 @@ message names the field (``world.radius``) and the value.
 
 from __future__ import annotations
 
+import base64
+import binascii
 import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
+
+import numpy as np
 
 #: The robot's senses, in the order of the full state ``x = (i, n, f, p)``,
 #: with the number of values each takes (SPEC 1, "Directions and senses").
@@ -321,6 +325,75 @@ class Result:
         d["Q"] = [[list(row) for row in q] for q in self.Q]
         return d
 
+    # -- the compact form, for the wire and the store ------------------------------------
+    #
+    # The same values with the tables packed as base64 of little-endian arrays
+    # (owners int8, visits int64, W and Q float64, Q row-major): exact, and about
+    # a hundred times cheaper to encode, decode and check than lists of numbers,
+    # which is what lets a coordinator take a thousand results a second.
+
+    def to_wire(self) -> dict[str, Any]:
+        d = {name: getattr(self, name) for name in _WIRE_SCALARS}
+        d["ownership"] = list(self.ownership)
+        d["owners"] = _pack(self.owners, "<i1")
+        d["visits"] = _pack(self.visits, "<i8")
+        d["W"] = [_pack(w, "<f8") for w in self.W]
+        d["Q"] = [_pack(q, "<f8") for q in self.Q]
+        return d
+
+    @classmethod
+    def from_wire(cls, data: Any) -> Result:
+        arrays = cls.check_wire(data)
+        d = dict(data)
+        d["owners"] = arrays["owners"].tolist()
+        d["visits"] = arrays["visits"].tolist()
+        d["W"] = [w.tolist() for w in arrays["W"]]
+        d["Q"] = [q.reshape(-1, N_ACTIONS).tolist() for q in arrays["Q"]]
+        return cls.from_dict(d)
+
+    @staticmethod
+    def check_wire(data: Any) -> dict[str, Any]:
+        """Validate a result in the compact form without building it; returns its decoded tables.
+
+        Raises JobError naming the field for a missing or unknown key, a wrong type,
+        a table of the wrong shape or a number that is not finite.
+        """
+        names = {*_WIRE_SCALARS, "ownership", "owners", "visits", "W", "Q"}
+        d = _as_mapping(data, "result", names, required=names)
+        for name in ("F", "P", "fitness", "seconds", "steps_per_second"):
+            _check_number(f"result.{name}", d[name])
+        for name in ("delivered", "encounters"):
+            _check_int(f"result.{name}", d[name], 0)
+        for name in ("code_version", "engine"):
+            if not isinstance(d[name], str) or len(d[name]) > 64:
+                raise JobError(f"result.{name}", f"must be a short string, got {d[name]!r:.80}")
+        ownership = d["ownership"]
+        if not isinstance(ownership, list) or not 1 <= len(ownership) <= 64:
+            raise JobError("result.ownership", f"must be a list of 1 to 64 shares, got {ownership!r:.80}")
+        for k, share in enumerate(ownership):
+            _check_number(f"result.ownership[{k}]", share)
+        n_agents = len(ownership)
+        for name in ("W", "Q"):
+            if not isinstance(d[name], list) or len(d[name]) != n_agents:
+                raise JobError(f"result.{name}", f"must hold one table per agent ({n_agents})")
+        arrays = {
+            "owners": _unpack(d["owners"], "<i1", "result.owners", N_FULL_STATES),
+            "visits": _unpack(d["visits"], "<i8", "result.visits", N_FULL_STATES),
+            "W": [_unpack(w, "<f8", f"result.W[{i}]") for i, w in enumerate(d["W"])],
+            "Q": [_unpack(q, "<f8", f"result.Q[{i}]") for i, q in enumerate(d["Q"])],
+        }
+        owners, visits = arrays["owners"], arrays["visits"]
+        if owners.min() < -1 or owners.max() >= n_agents:
+            raise JobError("result.owners", f"owners must be agent indices or -1 (agents: {n_agents})")
+        if visits.min() < 0:
+            raise JobError("result.visits", "counts must not be negative")
+        for i, (w, q) in enumerate(zip(arrays["W"], arrays["Q"])):
+            if w.size == 0 or q.size != N_ACTIONS * w.size:
+                raise JobError(f"result.Q[{i}]", f"must have {N_ACTIONS} values per state of W[{i}] ({w.size})")
+            if not (np.isfinite(w).all() and np.isfinite(q).all()):
+                raise JobError(f"result.W[{i}]", "tables must hold finite numbers")
+        return arrays
+
     @classmethod
     def from_dict(cls, data: Any) -> Result:
         names = {f.name for f in dataclasses.fields(cls)}
@@ -341,6 +414,29 @@ class Result:
             code_version=str(d["code_version"]),
             engine=str(d["engine"]),
         )
+
+
+_WIRE_SCALARS = ("F", "P", "fitness", "delivered", "encounters", "seconds", "steps_per_second",
+                 "code_version", "engine")
+
+
+def _pack(values: Any, dtype: str) -> str:
+    return base64.b64encode(np.asarray(values, dtype=dtype).tobytes()).decode("ascii")
+
+
+def _unpack(text: Any, dtype: str, path: str, length: int | None = None) -> np.ndarray:
+    """A packed table back as an array; JobError naming ``path`` if it is not one."""
+    if not isinstance(text, str):
+        raise JobError(path, f"must be a base64 string, got {type(text).__name__}")
+    try:
+        raw = base64.b64decode(text, validate=True)
+    except (binascii.Error, ValueError):
+        raise JobError(path, "is not valid base64") from None
+    itemsize = np.dtype(dtype).itemsize
+    if len(raw) % itemsize or (length is not None and len(raw) != length * itemsize):
+        expected = f"{length} values" if length is not None else f"a whole number of {itemsize}-byte values"
+        raise JobError(path, f"holds {len(raw)} bytes, expected {expected}")
+    return np.frombuffer(raw, dtype=dtype)
 
 
 def _as_mapping(data: Any, path: str, allowed: set[str] | None, required: set[str] = frozenset()) -> dict:
