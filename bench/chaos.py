@@ -12,8 +12,8 @@ Not a benchmark of speed: a check of SPEC 5's promises under faults.  It
    on the same store after a moment).  Kill moments are drawn from ``--seed`` as
    points of progress (results stored so far, up to three quarters of the
    jobs): the coordinator is killed the instant a new result lands, while
-   results stream in, and a worker at once too (workers run jobs back to back,
-   so it dies mid-job, holding leases);
+   results stream in, and a random worker among those holding a lease, so it
+   dies mid-job;
 4. checks the store: exactly one result per job, each equal to the undisturbed
    one (``Result.science()``, bit for bit), nothing failed, and for a GA the same
    generations (genomes and fitnesses) and the same winner.
@@ -24,6 +24,7 @@ status is 0 when nothing was lost, duplicated or changed.
 
     python bench/chaos.py grid --kills 10 --coordinator-kills 3 --seed 1
     python bench/chaos.py ga --kills 5 --coordinator-kills 2
+    python bench/chaos.py grid --replicates 6 --kills 30 --coordinator-kills 6
     python bench/chaos.py --config my-sweep.yaml --kills 30 --workers 3 --json
 """
 
@@ -34,6 +35,7 @@ import dataclasses
 import json
 import os
 import random
+import re
 import signal
 import socket
 import sqlite3
@@ -55,7 +57,7 @@ if str(ROOT) not in sys.path:  # run as a script from anywhere
 
 from coordinator.service import parse_sweep_text  # noqa: E402
 from wcore import ga  # noqa: E402
-from wcore.job import Result  # noqa: E402
+from wcore.job import JobError, Result  # noqa: E402
 from wcore.train import run_job  # noqa: E402
 
 #: Jobs of about a third of a second: long enough to be killed mid-job, short enough for a test.
@@ -177,6 +179,15 @@ class Processes:
     def start_worker(self, slot: int) -> None:
         self.started += 1
         self.workers[slot] = self._spawn(["worker", *self.connect, "--procs", "1"], f"worker{slot}.log")
+
+    def worker_id(self, slot: int) -> str | None:
+        """The worker id of the process now in ``slot``, once it has logged its start."""
+        proc = self.workers[slot]
+        if proc.poll() is not None:
+            return None
+        text = (self.workdir / f"worker{slot}.log").read_text(errors="replace")
+        ids = re.findall(rf"worker\[{proc.pid}\] worker (\S+) started", text)
+        return ids[-1] if ids else None
 
     @staticmethod
     def kill(proc: subprocess.Popen | None) -> None:
@@ -343,11 +354,11 @@ def _drive(procs: Processes, sweep_id: int, events: list[tuple[int, str]], rng: 
                 report.coordinator_kills_while_streaming += streaming
                 restarts.append((now + rng.uniform(0.2, 1.5), "coordinator", -1))
                 log(f"  coordinator killed at {done} results{' as one landed' if streaming else ''}")
-            elif what == "worker":
-                alive = [slot for slot, proc in procs.workers.items() if proc.poll() is None]
-                if alive:  # else wait for a restart
+            elif what == "worker" and db is not None:
+                holding = _holding(db, procs)
+                if holding:  # else wait until a worker holds a lease: every kill lands mid-job
                     events.pop(0)
-                    slot = rng.choice(alive)
+                    slot = rng.choice(holding)
                     procs.kill(procs.workers[slot])
                     report.worker_kills += 1
                     restarts.append((now + rng.uniform(0.0, 1.0), "worker", slot))
@@ -362,6 +373,15 @@ def _open(path: str) -> sqlite3.Connection | None:
     db = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=5, isolation_level=None)
     db.row_factory = sqlite3.Row
     return db
+
+
+def _holding(db: sqlite3.Connection, procs: Processes) -> list[int]:
+    """The worker slots whose process holds a lease now."""
+    try:
+        leased = {row[0] for row in db.execute("SELECT DISTINCT worker FROM jobs WHERE state = 'leased'")}
+    except sqlite3.Error:
+        return []
+    return [slot for slot in procs.workers if procs.worker_id(slot) in leased]
 
 
 def _progress(db: sqlite3.Connection, sweep_id: int) -> tuple[str | None, int]:
@@ -398,7 +418,7 @@ def check(path: str, sweep_id: int, ref: Reference, report: Report) -> None:
                 report.duplicated.append(job["id"])
             if key not in ref.science:
                 report.unexpected.append(job["id"])
-            elif bodies and Result.from_dict(json.loads(bodies[0])).science() != ref.science[key]:
+            elif bodies and stored_result(bodies[0]).science() != ref.science[key]:
                 report.mismatched.append(job["id"])
         report.missing += [-1] * len(set(ref.science) - seen)  # reference jobs never queued
         if ref.generations is not None:
@@ -413,6 +433,15 @@ def check(path: str, sweep_id: int, ref: Reference, report: Report) -> None:
             " GROUP BY a.outcome", (sweep_id,))}
     finally:
         db.close()
+
+
+def stored_result(body: str) -> Result:
+    """A result as the store keeps it: the plain form, or the compact wire form."""
+    data = json.loads(body)
+    try:
+        return Result.from_dict(data)
+    except (JobError, TypeError, ValueError):
+        return Result.from_wire(data)
 
 
 def _winner(generations: list[tuple[list[Any], list[float] | None]]) -> tuple[Any, float] | None:
@@ -443,17 +472,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--coordinator-kills", type=int, default=3,
                         help="coordinator SIGKILLs, each followed by a restart on the same store")
     parser.add_argument("--workers", type=int, default=3, help="worker processes (default 3)")
+    parser.add_argument("--replicates", type=int, metavar="N",
+                        help="seeds per point instead of the config's: more jobs, kills spread wider")
     parser.add_argument("--seed", type=int, default=1, help="seed of the kill schedule")
     parser.add_argument("--lease-seconds", type=float, default=3.0, help="the coordinator's --lease-seconds")
     parser.add_argument("--timeout", type=float, default=600.0, help="give up after this many seconds")
     parser.add_argument("--workdir", metavar="DIR", help="where the store and logs go (default: a new temp dir)")
     parser.add_argument("--json", action="store_true", help="print the report as one JSON document")
     args = parser.parse_args(argv)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # run the cleanup: no process left behind
     if args.config:
         config = yaml.safe_load(Path(args.config).read_text())
         config.setdefault("name", Path(args.config).stem)
     else:
         config = BUILTIN[args.kind]
+    if args.replicates is not None:
+        config = {**config, "replicates": args.replicates}
     report = run_chaos(config, workers=args.workers, kills=args.kills, coordinator_kills=args.coordinator_kills,
                        seed=args.seed, lease_seconds=args.lease_seconds, timeout=args.timeout,
                        workdir=Path(args.workdir) if args.workdir else None,

@@ -50,6 +50,7 @@ def test_grid_with_workers_killed_loses_and_duplicates_nothing(tmp_path, grid_re
     report = run(chaos.GRID, tmp_path, ref=grid_reference, workers=2, kills=4, coordinator_kills=0, seed=1)
     assert report.ok, report.text()
     assert report.worker_kills == 4 and report.worker_restarts == 4
+    assert report.attempts.get("lapsed", 0) >= 1  # each kill hit a worker holding a lease
     assert report.results == report.jobs == 18 and report.lost == 0 and not report.duplicated
 
 
