@@ -27,9 +27,11 @@ services:
 
   coordinator:
     <<: *wsweep
-    # A router itself, joined to the one above; SIGTERM stops it cleanly, and started
-    # again on the same store it carries every sweep on.
-    command: ["coordinator", "--connect", "tcp/router:7447", "--no-multicast-scouting", "--db", "/data/sweeps.db"]
+    # A router itself, joined to the one above, and listening only inside its container
+    # (so nothing reaches it but through the router). SIGTERM stops it cleanly; started
+    # again on the same store, it carries every sweep on.
+    command: ["coordinator", "--connect", "tcp/router:7447", "--listen", "tcp/127.0.0.1:7447",
+              "--no-multicast-scouting", "--db", "/data/sweeps.db"]
     volumes:
       - store:/data
     depends_on:
