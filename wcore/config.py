@@ -22,9 +22,11 @@ by its dotted path; the value is read as YAML (``true``, ``0.5``, ``null``).
 from __future__ import annotations
 
 import copy
+import re
 from typing import Any
 
 import yaml
+from yaml.nodes import MappingNode, Node, SequenceNode
 
 from wcore.job import PAPER_REWARD_NAMES, Agent, Job, JobError, _as_mapping
 
@@ -40,13 +42,95 @@ PAPER_AGENTS: list[dict[str, Any]] = [
 
 JOB_KEYS = {"world", "training", "fitness", "seed", "rewards", "agents"}
 
+#: Longest config text read, in characters.
+MAX_CONFIG_TEXT = 1024 * 1024
+#: Most values (scalars, lists and mappings) a document may hold once its aliases are
+#: expanded: more than any config of MAX_CONFIG_TEXT can spell out without aliases.
+MAX_YAML_VALUES = 1_000_000
+#: Deepest nesting of lists and mappings accepted.
+MAX_YAML_DEPTH = 64
+
 
 def load_yaml(text: str, source: str = "config") -> Any:
-    """Parse YAML safely; syntax errors become a JobError naming the source and line."""
+    """Parse YAML safely; every problem becomes a JobError naming the source.
+
+    The document is composed into nodes first and measured before any Python
+    value is built: a text over :data:`MAX_CONFIG_TEXT`, nesting deeper than
+    :data:`MAX_YAML_DEPTH`, or aliases that expand it beyond
+    :data:`MAX_YAML_VALUES` values (a "billion laughs" bomb) is refused, so
+    nothing downstream ever walks an exponentially large value.
+    """
+    if not isinstance(text, str):
+        raise JobError(source, f"must be text, got {type(text).__name__}")
+    if len(text) > MAX_CONFIG_TEXT:
+        raise JobError(source, f"is {len(text)} characters long; at most {MAX_CONFIG_TEXT}")
+    _check_flow_depth(text, source)
+    loader = yaml.SafeLoader(text)
     try:
-        return yaml.safe_load(text)
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _measure(node, source)
+        return loader.construct_document(node)
     except yaml.YAMLError as exc:
         raise JobError(source, f"is not valid YAML: {exc}") from None
+    except RecursionError:
+        raise JobError(source, f"is nested too deeply (at most {MAX_YAML_DEPTH} levels)") from None
+    finally:
+        loader.dispose()
+
+
+def _check_flow_depth(text: str, source: str) -> None:
+    """Refuse ``[[[[...`` before parsing: PyYAML's scanner takes time quadratic in that depth.
+
+    Brackets are counted wherever they are, quoted or not, so this over-counts only
+    in a config whose strings or comments hold dozens of unclosed brackets.
+    """
+    depth = 0
+    for match in _BRACKETS.finditer(text):
+        if match.group() in "[{":
+            depth += 1
+            if depth > MAX_YAML_DEPTH:
+                line = text.count("\n", 0, match.start()) + 1
+                raise JobError(source, f"is nested more than {MAX_YAML_DEPTH} levels deep (line {line})")
+        elif depth:
+            depth -= 1
+
+
+_BRACKETS = re.compile(r"[\[\]{}]")
+
+
+def _measure(root: Node, source: str) -> None:
+    """Refuse a node graph that is too deep, refers to itself, or expands too far."""
+    sizes: dict[int, int] = {}  # id(node) -> values in its expansion, once measured
+    open_nodes: set[int] = set()
+
+    def size(node: Node, depth: int) -> int:
+        key = id(node)
+        if key in sizes:
+            return sizes[key]
+        if depth > MAX_YAML_DEPTH:
+            raise JobError(source, f"is nested more than {MAX_YAML_DEPTH} levels deep (line {_line(node)})")
+        if key in open_nodes:
+            raise JobError(source, f"has an alias that refers to itself (line {_line(node)})")
+        open_nodes.add(key)
+        total = 1
+        if isinstance(node, SequenceNode):
+            total += sum(size(child, depth + 1) for child in node.value)
+        elif isinstance(node, MappingNode):
+            total += sum(size(k, depth + 1) + size(v, depth + 1) for k, v in node.value)
+        open_nodes.discard(key)
+        if total > MAX_YAML_VALUES:
+            raise JobError(source, f"expands to more than {MAX_YAML_VALUES} values through its aliases "
+                           f"(line {_line(node)}); write the values out, or use fewer aliases")
+        sizes[key] = total
+        return total
+
+    size(root, 0)
+
+
+def _line(node: Node) -> int:
+    return node.start_mark.line + 1 if node.start_mark is not None else 0
 
 
 def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
