@@ -26,7 +26,7 @@ import re
 from typing import Any
 
 import yaml
-from yaml.nodes import MappingNode, Node, SequenceNode
+from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
 from wcore.job import PAPER_REWARD_NAMES, Agent, Job, JobError, _as_mapping
 
@@ -58,7 +58,9 @@ def load_yaml(text: str, source: str = "config") -> Any:
     value is built: a text over :data:`MAX_CONFIG_TEXT`, nesting deeper than
     :data:`MAX_YAML_DEPTH`, or aliases that expand it beyond
     :data:`MAX_YAML_VALUES` values (a "billion laughs" bomb) is refused, so
-    nothing downstream ever walks an exponentially large value.
+    nothing downstream ever walks an exponentially large value.  A key given
+    twice in one mapping is refused too (PyYAML would keep the last silently);
+    keys merged in with ``<<`` may be overridden as usual.
     """
     if not isinstance(text, str):
         raise JobError(source, f"must be text, got {type(text).__name__}")
@@ -105,7 +107,7 @@ def _measure(root: Node, source: str) -> None:
     sizes: dict[int, int] = {}  # id(node) -> values in its expansion, once measured
     open_nodes: set[int] = set()
 
-    def size(node: Node, depth: int) -> int:
+    def size(node: Node, depth: int, path: str) -> int:
         key = id(node)
         if key in sizes:
             return sizes[key]
@@ -116,9 +118,17 @@ def _measure(root: Node, source: str) -> None:
         open_nodes.add(key)
         total = 1
         if isinstance(node, SequenceNode):
-            total += sum(size(child, depth + 1) for child in node.value)
+            total += sum(size(child, depth + 1, f"{path}[{k}]") for k, child in enumerate(node.value))
         elif isinstance(node, MappingNode):
-            total += sum(size(k, depth + 1) + size(v, depth + 1) for k, v in node.value)
+            seen: dict[str, int] = {}
+            for k, v in node.value:
+                name = k.value if isinstance(k, ScalarNode) and k.tag != "tag:yaml.org,2002:merge" else None
+                child = f"{path}.{name}" if path else str(name)
+                if name is not None:
+                    if name in seen:
+                        raise JobError(child, f"is given twice in {source} (lines {seen[name]} and {_line(k)})")
+                    seen[name] = _line(k)
+                total += size(k, depth + 1, child) + size(v, depth + 1, child)
         open_nodes.discard(key)
         if total > MAX_YAML_VALUES:
             raise JobError(source, f"expands to more than {MAX_YAML_VALUES} values through its aliases "
@@ -126,7 +136,7 @@ def _measure(root: Node, source: str) -> None:
         sizes[key] = total
         return total
 
-    size(root, 0)
+    size(root, 0, "")
 
 
 def _line(node: Node) -> int:
