@@ -194,8 +194,9 @@ def test_only_clients_with_credentials_submit_work_and_read(secure):
     sweep_file.write_text(json.dumps(tiny_grid(grid={"rewards.r1": [0.3, 0.7]})))
     refused = {what: c.write_conf(f"refused {what}", doc) for what, doc in c.scheme.refused.items()}
     first = next(iter(refused.values()))
-    # A worker whose credentials are wrong, started first: it waits to be let in, forever.
+    # A worker whose credentials are wrong: it waits to be let in, forever. And one with them.
     intruder = c.start_worker_with(first)
+    c.start_worker_with(c.confs["worker"])
 
     # A refused user: `submit` and `results` fail at once, exit 1, naming the endpoint ...
     commands = {"submit": start("submit", str(sweep_file), *c.args(first)),
@@ -225,9 +226,8 @@ def test_only_clients_with_credentials_submit_work_and_read(secure):
     assert ack == {"job_id": 1, "status": "rejected"}, ack
     assert c.service.status(None)["sweeps"] == []
 
-    # With credentials: submit, a real worker completes the sweep, the results are read back.
+    # With credentials: submit, the real worker completes the sweep, the results are read back.
     sweep_id = c.submit(tiny_grid(grid={"rewards.r1": [0.3, 0.7]}))
-    c.start_worker_with(c.confs["worker"])
     assert c.wait_done(sweep_id, 60)["counts"]["done"] == 2
     results = wsweep("results", str(sweep_id), "--json", *c.connect_args, check=True)
     assert len(json.loads(results.stdout)["rows"]) == 2
