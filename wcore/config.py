@@ -28,7 +28,7 @@ from typing import Any
 import yaml
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
-from wcore.job import PAPER_REWARD_NAMES, Agent, Job, JobError, _as_mapping
+from wcore.job import PAPER_REWARD_NAMES, Agent, Job, JobError, _as_mapping, _check_number
 
 #: The paper's best forager (paper 4.2), the default reward parameters.
 DEFAULT_REWARDS: dict[str, float] = dict(zip(PAPER_REWARD_NAMES, (0.7, 0.0, 0.1, 0.0, 0.5, 0.0)))
@@ -173,6 +173,8 @@ def job_from_config(data: Any, *, allowed_extra: set[str] = frozenset()) -> Job:
     d = _as_mapping(data, "", JOB_KEYS | set(allowed_extra))
     params = dict(DEFAULT_REWARDS)
     params.update(_as_mapping(d.get("rewards", {}), "rewards", None))
+    for name, value in params.items():
+        _check_number(f"rewards.{name}", value)  # used or not: it is stored with the config
     agents_data = d.get("agents", PAPER_AGENTS)
     if not isinstance(agents_data, list):
         raise JobError("agents", f"must be a list of agents, got {agents_data!r}")
@@ -187,6 +189,17 @@ def job_from_config(data: Any, *, allowed_extra: set[str] = frozenset()) -> Job:
     job = {key: d[key] for key in ("world", "training", "fitness", "seed") if key in d}
     job["agents"] = [a.to_dict() for a in agents]
     return Job.from_dict(job)
+
+
+def used_reward_params(data: Any) -> set[str]:
+    """The reward parameters the agents of a (valid) job config name."""
+    agents = (data or {}).get("agents", PAPER_AGENTS)
+    used = set()
+    for agent in agents:
+        for value in [*agent.get("rewards", {}).values(), agent.get("else", 0.0)]:
+            if isinstance(value, str):
+                used.add(value)
+    return used
 
 
 def _param(params: dict[str, Any], value: Any, path: str) -> Any:
