@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from wcore.config import JOB_KEYS, apply_overrides, job_from_config
+from wcore.config import JOB_KEYS, apply_overrides, job_from_config, used_reward_params
 from wcore.job import MAX_SEED, Job, JobError, _as_mapping, _check_int
 
 SWEEP_KEYS = {"name", "kind", "seed", "replicates", "retries", "grid", "ga"}
@@ -126,7 +126,10 @@ def parse_sweep(data: Any, default_name: str = "sweep") -> SweepConfig:
         from wcore.ga import GAConfig
 
         config = replace(config, ga=GAConfig.from_dict(d.get("ga", {}), "ga"))
+        used = used_reward_params(base)
         for gene in config.ga.genes:
+            if gene.name not in used:
+                raise JobError(f"ga.genes.{gene.name}", _unused(gene.name, used))
             config.job({f"rewards.{gene.name}": gene.lo}, 0)
     if config.n_jobs > MAX_JOBS:
         raise JobError("grid" if kind == "grid" else "ga", f"asks for {config.n_jobs} jobs; at most {MAX_JOBS}")
@@ -141,11 +144,14 @@ def _parse_grid(grid: Any, base: dict[str, Any]) -> tuple[tuple[str, tuple[Any, 
         raise JobError("grid", "is empty: name at least one path with a list of values")
     axes = []
     probe = SweepConfig("probe", "grid", 0, 1, 0, base)
+    used = used_reward_params(base)
     for path, values in grid.items():
         if not _AXIS.match(path):
             raise JobError(
                 f"grid.{path}", "is not a path a grid can vary: rewards.NAME, world.X, training.X, fitness.X"
             )
+        if path.startswith("rewards.") and path.removeprefix("rewards.") not in used:
+            raise JobError(f"grid.{path}", _unused(path.removeprefix("rewards."), used))
         if not isinstance(values, list) or not values:
             raise JobError(f"grid.{path}", f"must be a non-empty list of values, got {values!r:.80}")
         if len(values) > MAX_JOBS:
@@ -159,6 +165,10 @@ def _parse_grid(grid: Any, base: dict[str, Any]) -> tuple[tuple[str, tuple[Any, 
                 raise JobError(f"grid.{path}[{k}]", str(exc)) from None
         axes.append((path, tuple(values)))
     return tuple(axes)
+
+
+def _unused(name: str, used: set[str]) -> str:
+    return f"no agent uses reward parameter {name!r} (used: {', '.join(sorted(used)) or 'none'})"
 
 
 def point_name(params: dict[str, Any]) -> str:
