@@ -119,7 +119,7 @@ def parse_sweep(data: Any, default_name: str = "sweep") -> SweepConfig:
     if kind == "grid":
         if "ga" in d:
             raise JobError("ga", "is only for kind: ga")
-        config = replace(config, grid=_parse_grid(d.get("grid"), base))
+        config = replace(config, grid=_parse_grid(d.get("grid"), base, replicates))
     else:
         if "grid" in d:
             raise JobError("grid", "is only for kind: grid")
@@ -136,7 +136,7 @@ def parse_sweep(data: Any, default_name: str = "sweep") -> SweepConfig:
     return config
 
 
-def _parse_grid(grid: Any, base: dict[str, Any]) -> tuple[tuple[str, tuple[Any, ...]], ...]:
+def _parse_grid(grid: Any, base: dict[str, Any], replicates: int) -> tuple[tuple[str, tuple[Any, ...]], ...]:
     if grid is None:
         raise JobError("grid", "is required for kind: grid (a mapping of dotted path -> list of values)")
     grid = _as_mapping(grid, "grid", None)
@@ -158,12 +158,17 @@ def _parse_grid(grid: Any, base: dict[str, Any]) -> tuple[tuple[str, tuple[Any, 
             raise JobError(f"grid.{path}", f"has {len(values)} values; at most {MAX_JOBS}")
         if len(set(map(repr, values))) != len(values):
             raise JobError(f"grid.{path}", f"lists a value twice: {values!r:.80}")
+        axes.append((path, tuple(values)))
+    # Count before building a job per value: a huge grid is refused at once.
+    n_jobs = math.prod(len(values) for _, values in axes) * replicates
+    if n_jobs > MAX_JOBS:
+        raise JobError("grid", f"asks for {n_jobs} jobs; at most {MAX_JOBS}")
+    for path, values in axes:
         for k, value in enumerate(values):
             try:
                 probe.job({path: value}, 0)
             except JobError as exc:
                 raise JobError(f"grid.{path}[{k}]", str(exc)) from None
-        axes.append((path, tuple(values)))
     return tuple(axes)
 
 
