@@ -269,8 +269,10 @@ def parse_sweep_text(text: str, source: str, overrides: list[str]) -> SweepConfi
     from wcore.config import apply_overrides
 
     data = load_yaml(text, source)
+    if data is None:
+        raise JobError(source, "is empty: a sweep config is a mapping of keys to values")
     if not isinstance(data, dict):
-        raise JobError("", f"a sweep config must be a mapping, got {type(data).__name__}")
+        raise JobError(source, f"must be a mapping of keys to values, got a {type(data).__name__}")
     stem = source.rsplit("/", 1)[-1].removesuffix(".yaml").removesuffix(".yml")
     return parse_sweep(apply_overrides(data, overrides), default_name=stem or "sweep")
 
