@@ -24,7 +24,7 @@ import zenoh
 from coordinator import ga_driver, grid_driver
 from coordinator.report import sweep_report, sweep_summary
 from coordinator.store import Store
-from wcore.config import load_yaml
+from wcore.config import MAX_CONFIG_TEXT, load_yaml
 from wcore.job import Job, JobError, Result
 from wcore.sweep import SweepConfig, parse_sweep
 from wsweep import protocol as p
@@ -32,8 +32,6 @@ from wsweep.zconf import ZenohOptions
 
 log = logging.getLogger("wsweep.coordinator")
 
-#: Largest sweep config text accepted.
-MAX_CONFIG_TEXT = 1024 * 1024
 
 
 class Coordinator:

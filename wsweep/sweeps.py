@@ -7,6 +7,7 @@ from collections.abc import Callable
 from typing import Any
 
 from coordinator.service import parse_sweep_text
+from wcore.config import MAX_CONFIG_TEXT
 from wcore.job import JobError
 from wcore.sweep import SweepConfig
 from wsweep.client import RemoteService
@@ -17,11 +18,13 @@ def read_config(path: str, overrides: list[str]) -> tuple[str, SweepConfig]:
     """The config file's text, validated here first so bad input never reaches the coordinator."""
     try:
         with open(path, encoding="utf-8") as f:
-            text = f.read()
+            text = f.read(MAX_CONFIG_TEXT + 1)  # never the whole of a huge file
     except OSError as exc:
         raise JobError("CONFIG", f"cannot read {path!r}: {exc.strerror}") from None
     except UnicodeDecodeError:
         raise JobError("CONFIG", f"{path!r} is not UTF-8 text") from None
+    if len(text) > MAX_CONFIG_TEXT:
+        raise JobError(path, f"is longer than the limit of {MAX_CONFIG_TEXT} characters")
     return text, parse_sweep_text(text, path, overrides)
 
 
