@@ -12,6 +12,8 @@ import argparse
 import importlib
 import sys
 
+import zenoh
+
 from coordinator.store import StoreError
 from wcore.job import JobError
 from wsweep.client import ServiceError
@@ -38,6 +40,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    # Zenoh's own log goes to stderr (RUST_LOG overrides): for the long-running services its
+    # warnings too (a refused TLS handshake, a lost link), for the rest only its errors.
+    zenoh.init_log_from_env_or("warn" if args.command in ("coordinator", "worker") else "error")
     try:
         return args.run(args)
     except (JobError, UsageError) as exc:

@@ -37,8 +37,10 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, lambda *_: coordinator.stop())
     listen = ", ".join(options.listen)
     print(f"wsweep coordinator: store {args.db}, listening on {listen}", flush=True)
-    host = options.listen[0].split("/", 1)[-1] if options.listen else "HOST:7447"
-    print(f"connect workers with:  wsweep worker --connect tcp/{host.replace('0.0.0.0', 'THIS-HOST')}", flush=True)
+    for endpoint in options.listen:
+        scheme, _, address = endpoint.partition("/")
+        address = address.replace("0.0.0.0", "THIS-HOST").replace("[::]", "THIS-HOST")
+        print(f"connect workers with:  wsweep worker --connect {scheme}/{address}", flush=True)
     try:
         coordinator.serve()
     except KeyboardInterrupt:
