@@ -78,6 +78,8 @@ def decode(raw: bytes | None, what: str) -> dict[str, Any]:
         message = json.loads(raw.decode("utf-8"), parse_constant=_reject_constant)
     except (UnicodeDecodeError, json.JSONDecodeError, ValueError) as exc:
         raise ProtocolError(f"{what}: not a JSON document ({exc})") from None
+    except RecursionError:
+        raise ProtocolError(f"{what}: not a JSON document (nested too deeply)") from None
     if not isinstance(message, dict):
         raise ProtocolError(f"{what}: expected a JSON object, got {type(message).__name__}")
     if message.get("v") != VERSION:
