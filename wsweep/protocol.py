@@ -82,8 +82,9 @@ def decode(raw: bytes | None, what: str) -> dict[str, Any]:
         raise ProtocolError(f"{what}: not a JSON document (nested too deeply)") from None
     if not isinstance(message, dict):
         raise ProtocolError(f"{what}: expected a JSON object, got {type(message).__name__}")
-    if message.get("v") != VERSION:
-        raise ProtocolError(f"{what}.v: expected protocol version {VERSION}, got {message.get('v')!r}")
+    version = message.get("v")
+    if type(version) is not int or version != VERSION:  # not 1.0, not true
+        raise ProtocolError(f"{what}.v: expected protocol version {VERSION}, got {version!r:.80}")
     return message
 
 
