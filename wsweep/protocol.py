@@ -75,7 +75,7 @@ def decode(raw: bytes | None, what: str) -> dict[str, Any]:
     if len(raw) > MAX_REQUEST_BYTES:
         raise ProtocolError(f"{what}: payload of {len(raw)} bytes exceeds the limit of {MAX_REQUEST_BYTES}")
     try:
-        message = json.loads(raw.decode("utf-8"), parse_constant=_reject_constant)
+        message = json.loads(raw.decode("utf-8"), parse_constant=_reject_constant, object_pairs_hook=_unique_keys)
     except (UnicodeDecodeError, json.JSONDecodeError, ValueError) as exc:
         raise ProtocolError(f"{what}: not a JSON document ({exc})") from None
     except RecursionError:
@@ -90,6 +90,15 @@ def decode(raw: bytes | None, what: str) -> dict[str, Any]:
 
 def _reject_constant(name: str) -> float:
     raise ValueError(f"{name} is not allowed")
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    message = dict(pairs)
+    if len(message) != len(pairs):
+        seen = set()
+        twice = next(key for key, _ in pairs if key in seen or seen.add(key))
+        raise ValueError(f"key {twice!r:.80} given twice")
+    return message
 
 
 def get_str(message: dict[str, Any], key: str, what: str, max_len: int = MAX_ID) -> str:
