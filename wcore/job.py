@@ -396,24 +396,53 @@ class Result:
 
     @classmethod
     def from_dict(cls, data: Any) -> Result:
+        """A result from plain values; every number must be a finite number of the right kind.
+
+        Nothing is coerced: a string, a bool, a NaN or an infinity anywhere is a
+        JobError naming its place (``result.W[1][3]``).
+        """
         names = {f.name for f in dataclasses.fields(cls)}
         d = _as_mapping(data, "result", names, required=names)
+        for name in ("code_version", "engine"):
+            if not isinstance(d[name], str) or not d[name] or len(d[name]) > 128:
+                raise JobError(f"result.{name}", f"must be a non-empty string, got {d[name]!r:.80}")
         return cls(
-            F=float(d["F"]),
-            P=float(d["P"]),
-            fitness=float(d["fitness"]),
-            delivered=int(d["delivered"]),
-            encounters=int(d["encounters"]),
-            ownership=tuple(float(v) for v in d["ownership"]),
-            owners=tuple(int(v) for v in d["owners"]),
-            visits=tuple(int(v) for v in d["visits"]),
-            W=tuple(tuple(float(v) for v in w) for w in d["W"]),
-            Q=tuple(tuple(tuple(float(v) for v in row) for row in q) for q in d["Q"]),
-            seconds=float(d["seconds"]),
-            steps_per_second=float(d["steps_per_second"]),
-            code_version=str(d["code_version"]),
-            engine=str(d["engine"]),
+            F=_float("result.F", d["F"]),
+            P=_float("result.P", d["P"]),
+            fitness=_float("result.fitness", d["fitness"]),
+            delivered=_int("result.delivered", d["delivered"]),
+            encounters=_int("result.encounters", d["encounters"]),
+            ownership=_floats("result.ownership", d["ownership"]),
+            owners=_ints("result.owners", d["owners"], -1),
+            visits=_ints("result.visits", d["visits"]),
+            W=tuple(_floats(f"result.W[{i}]", w) for i, w in enumerate(_list("result.W", d["W"]))),
+            Q=tuple(
+                tuple(_floats(f"result.Q[{i}][{s}]", row) for s, row in enumerate(_list(f"result.Q[{i}]", q)))
+                for i, q in enumerate(_list("result.Q", d["Q"]))
+            ),
+            seconds=_float("result.seconds", d["seconds"]),
+            steps_per_second=_float("result.steps_per_second", d["steps_per_second"]),
+            code_version=d["code_version"],
+            engine=d["engine"],
         )
+
+    def check_shape(self, job: Job) -> None:
+        """Check that the tables fit ``job``: one per agent, each the size of its agent's state space."""
+        n = len(job.agents)
+        for name in ("ownership", "W", "Q"):
+            if len(getattr(self, name)) != n:
+                raise JobError(f"result.{name}", f"has {len(getattr(self, name))} tables for a job of {n} agents")
+        for name in ("owners", "visits"):
+            if len(getattr(self, name)) != N_FULL_STATES:
+                raise JobError(f"result.{name}", f"has {len(getattr(self, name))} entries, not {N_FULL_STATES}")
+        if any(not -1 <= owner < n for owner in self.owners):
+            raise JobError("result.owners", f"names an agent outside -1 .. {n - 1}")
+        for i, agent in enumerate(job.agents):
+            if len(self.W[i]) != agent.n_states:
+                raise JobError(f"result.W[{i}]", f"has {len(self.W[i])} values; agent {agent.name!r} has "
+                               f"{agent.n_states} states")
+            if len(self.Q[i]) != agent.n_states or any(len(row) != N_ACTIONS for row in self.Q[i]):
+                raise JobError(f"result.Q[{i}]", f"must be {agent.n_states} states x {N_ACTIONS} actions")
 
 
 _WIRE_SCALARS = ("F", "P", "fitness", "delivered", "encounters", "seconds", "steps_per_second",
@@ -452,6 +481,42 @@ def _as_mapping(data: Any, path: str, allowed: set[str] | None, required: set[st
         if key not in data:
             raise JobError(f"{path}.{key}" if path else key, "is required")
     return data
+
+
+def _list(path: str, value: Any) -> list:
+    if not isinstance(value, (list, tuple)):
+        raise JobError(path, f"must be a list, got {value!r:.80}")
+    return value
+
+
+def _float(path: str, value: Any) -> float:
+    _check_number(path, value)
+    return float(value)
+
+
+def _int(path: str, value: Any, lo: int = 0) -> int:
+    _check_int(path, value, lo)
+    return value
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _floats(path: str, values: Any) -> tuple[float, ...]:
+    values = _list(path, values)
+    if not all(map(_is_number, values)):
+        k = next(k for k, v in enumerate(values) if not _is_number(v))
+        _check_number(f"{path}[{k}]", values[k])
+    return tuple(float(v) for v in values)
+
+
+def _ints(path: str, values: Any, lo: int = 0) -> tuple[int, ...]:
+    values = _list(path, values)
+    if not all(isinstance(v, int) and not isinstance(v, bool) and v >= lo for v in values):
+        k = next(k for k, v in enumerate(values) if not (isinstance(v, int) and not isinstance(v, bool) and v >= lo))
+        _check_int(f"{path}[{k}]", values[k], lo)
+    return tuple(int(v) for v in values)
 
 
 def _from_fields(cls: type, data: Any, path: str) -> Any:
