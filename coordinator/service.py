@@ -217,17 +217,25 @@ class Coordinator:
 
     def _on_result(self, message: dict[str, Any]) -> dict[str, Any]:
         worker = p.get_str(message, "worker", "result")
-        outcomes = [_check_outcome(o, k) for k, o in enumerate(p.get_list(message, "outcomes", "result"))]
-        acks = self.store.record_outcomes(worker, [o for o in outcomes if o is not None], self.clock())
-        answers, it = [], iter(acks)
-        for raw, outcome in zip(p.get_list(message, "outcomes", "result"), outcomes):
+        raws = p.get_list(message, "outcomes", "result")
+        checked = [_check_outcome(raw, k, self._job_of) for k, raw in enumerate(raws)]
+        acks = iter(self.store.record_outcomes(worker, [o for o, _ in checked if o is not None], self.clock()))
+        answers = []
+        for raw, (outcome, reason) in zip(raws, checked):
             if outcome is None:
                 self.store.count("rejected_outcomes")
-                answers.append({"job_id": raw.get("job_id") if isinstance(raw, dict) else None, "status": "rejected"})
+                job_id = raw.get("job_id") if isinstance(raw, dict) else None
+                answers.append({"job_id": job_id if isinstance(job_id, int) else None, "status": "rejected",
+                                "error": reason})
             else:
-                answers.append({"job_id": outcome["job_id"], "status": next(it).value})
+                answers.append({"job_id": outcome["job_id"], "status": next(acks).value})
         self._advance_sweeps()
         return {"acks": answers}
+
+    def _job_of(self, job_id: int) -> Job | None:
+        """The stored job ``job_id``, or None if there is none."""
+        row = self.store.db.execute("SELECT spec FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        return None if row is None else Job.from_dict(json.loads(row["spec"]))
 
     # -- user messages ------------------------------------------------------------
 
@@ -313,8 +321,12 @@ def _lease_ids(message: dict[str, Any], what: str) -> list[str]:
     return [p.get_str({"lease": lease}, "lease", f"{what}.leases[]") for lease in p.get_list(message, "leases", what)]
 
 
-def _check_outcome(raw: Any, k: int) -> dict[str, Any] | None:
-    """A validated outcome ``{lease, job_id, result|error}``, or None if it is malformed."""
+def _check_outcome(raw: Any, k: int, job_of: Callable[[int], Job | None]) -> tuple[dict[str, Any] | None, str]:
+    """``(outcome, "")`` for a well-formed outcome ``{lease, job_id, result|error}``, else ``(None, reason)``.
+
+    A result must be a well-formed :class:`Result` (finite numbers throughout)
+    whose tables fit the stored job it claims to be for.
+    """
     what = f"result.outcomes[{k}]"
     try:
         if not isinstance(raw, dict):
@@ -326,15 +338,15 @@ def _check_outcome(raw: Any, k: int) -> dict[str, Any] | None:
             outcome["error"] = p.get_str(raw, "error", what, p.MAX_ERROR_TEXT)
         else:
             result = Result.from_dict(raw["result"])
-            for name in ("F", "P", "fitness", "seconds"):
-                p.check_finite(getattr(result, name), f"{what}.result.{name}")
-            if len(result.owners) != 2000 or len(result.visits) != 2000 or len(result.W) != len(result.ownership):
-                raise p.ProtocolError(f"{what}.result: tables of the wrong shape")
+            job = job_of(outcome["job_id"])
+            if job is not None:  # no such job: the store rejects it as an unknown lease
+                result.check_shape(job)
             outcome["result"] = result.to_dict()
-        return outcome
-    except (p.ProtocolError, JobError, TypeError, ValueError) as exc:
-        log.warning("rejected outcome: %s", exc)
-        return None
+        return outcome, ""
+    except (p.ProtocolError, JobError) as exc:
+        reason = str(exc) if isinstance(exc, p.ProtocolError) else f"{what}.{exc}"
+        log.warning("rejected outcome: %s", reason)
+        return None, reason
 
 
 def check_job(spec: Any) -> Job:
