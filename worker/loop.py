@@ -188,13 +188,16 @@ class Worker:
         with self.cond:
             outbox = list(self.outbox[: p.MAX_BATCH])
             need_jobs = self._need_jobs(now)
-            renew = [h.lease for h in self.ready] + ([self.running.lease] if self.running else [])
+            renew = self._held_leases()
         if outbox and now >= self._next_send:
             self._send(outbox)
         if need_jobs:
             self._lease()
         if renew and now >= self._next_renew:
-            self._renew(renew)
+            with self.cond:  # again: outcomes just acknowledged are no longer ours to renew
+                renew = self._held_leases()
+            if renew:
+                self._renew(renew)
             self._next_renew = now + self.lease_seconds / 3
         with self.cond:
             now = self.clock()
@@ -209,6 +212,12 @@ class Worker:
                 deadlines.append(self._next_poll)
             self.cond.wait(max(0.0, min(deadlines) - self.clock()))
         return True
+
+    def _held_leases(self) -> list[str]:
+        """(Under self.cond.) Leases to renew: ready, running, and those whose outcome is not yet
+        acknowledged — a lease is ours until then."""
+        running = [self.running.lease] if self.running else []
+        return [h.lease for h in self.ready] + running + [o["lease"] for o in self.outbox]
 
     def _need_jobs(self, now: float) -> bool:
         """(Under self.cond.) Time to ask for leases: none in hand ahead of the running job."""
@@ -234,6 +243,7 @@ class Worker:
             if reply.ok is not None:
                 if self._reported_unreachable:
                     log.info("the coordinator answers again")
+                    self._send_backoff, self._next_send = 0.0, 0.0  # send what waits now, not after a backoff
                 self._reported_unreachable = False
                 return json.loads(reply.ok.payload.to_bytes())
             log.error("coordinator refused %s: %s", key, reply.err.payload.to_string())
