@@ -133,22 +133,38 @@ class Store:
         exists = os.path.exists(path)
         if not exists and not create:
             raise StoreError(f"no store at {path!r} (a coordinator creates it with --db {path})")
+        self.db: sqlite3.Connection | None = None
         try:
-            if readonly:
-                self.db = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=timeout, isolation_level=None)
-            else:
-                self.db = sqlite3.connect(path, timeout=timeout, isolation_level=None)
-            self.db.row_factory = sqlite3.Row
-            self.db.execute(f"PRAGMA busy_timeout = {int(timeout * 1000)}")
+            self.db = self._connect(readonly, timeout)
+            # Nothing is written before the file is known to be a store this wsweep may change.
+            version = self._schema_version(readonly)
             if not readonly:
                 mode = self.db.execute("PRAGMA journal_mode = WAL").fetchone()[0]
                 if mode.lower() != "wal":
                     raise StoreError(f"{path!r}: cannot switch to WAL mode (got {mode!r})")
                 self.db.execute("PRAGMA synchronous = FULL")
             self.db.execute("PRAGMA foreign_keys = ON")
-            self._migrate(readonly)
+            if not readonly:
+                self._migrate(version)
         except sqlite3.DatabaseError as exc:
+            self._abandon()
             raise StoreError(f"{path!r}: {_explain(exc)}") from None
+        except BaseException:
+            self._abandon()
+            raise
+
+    def _connect(self, readonly: bool, timeout: float) -> sqlite3.Connection:
+        if not readonly:
+            db = sqlite3.connect(self.path, timeout=timeout, isolation_level=None)
+        else:
+            db = sqlite3.connect(f"file:{self.path}?mode=ro", uri=True, timeout=timeout, isolation_level=None)
+        db.row_factory = sqlite3.Row
+        db.execute(f"PRAGMA busy_timeout = {int(timeout * 1000)}")
+        return db
+
+    def _abandon(self) -> None:
+        if self.db is not None:
+            self.db.close()
 
     def close(self) -> None:
         self.db.close()
@@ -161,17 +177,32 @@ class Store:
 
     # -- schema -----------------------------------------------------------------
 
-    def _migrate(self, readonly: bool) -> None:
+    def _schema_version(self, readonly: bool) -> int:
+        """The file's schema version, refusing a newer store and an SQLite file that is not a store."""
         version = self.db.execute("PRAGMA user_version").fetchone()[0]
         if version > SCHEMA_VERSION:
             raise StoreError(
                 f"{self.path!r} has schema version {version}, newer than this wsweep's {SCHEMA_VERSION}; "
                 "upgrade wsweep to use it"
             )
+        if version == 0:
+            tables = [row[0] for row in self.db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")]
+            if tables:
+                raise StoreError(
+                    f"{self.path!r} is an SQLite database but not a wsweep store (it has tables "
+                    f"{', '.join(tables[:5])}); give wsweep a file of its own"
+                )
+            if readonly:
+                raise StoreError(f"{self.path!r} is empty, not a wsweep store yet "
+                                 f"(a coordinator makes it one with --db {self.path})")
+        elif version < SCHEMA_VERSION and readonly:
+            raise StoreError(f"{self.path!r} has schema version {version}; open it read-write once to migrate")
+        return version
+
+    def _migrate(self, version: int) -> None:
+        """Apply the migrations the store lacks."""
         if version == SCHEMA_VERSION:
             return
-        if readonly:
-            raise StoreError(f"{self.path!r} has schema version {version}; open it read-write once to migrate")
         with self.transaction():
             # Re-read inside the write lock: another process may have migrated meanwhile.
             version = self.db.execute("PRAGMA user_version").fetchone()[0]
