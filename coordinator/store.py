@@ -200,9 +200,7 @@ class Store:
         return version
 
     def _migrate(self, version: int) -> None:
-        """Apply the migrations the store lacks."""
-        if version == SCHEMA_VERSION:
-            return
+        """Apply the migrations the store lacks; at the current version, check that it can be written."""
         with self.transaction():
             # Re-read inside the write lock: another process may have migrated meanwhile.
             version = self.db.execute("PRAGMA user_version").fetchone()[0]
@@ -210,6 +208,8 @@ class Store:
                 for statement in MIGRATIONS[number].split(";"):
                     if statement.strip():
                         self.db.execute(statement)
+            # Written even when nothing was migrated: a read-only file fails here, at open,
+            # rather than at the first state change.
             self.db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
 
     @contextmanager
@@ -221,11 +221,13 @@ class Store:
             raise StoreError(f"{self.path!r}: {_explain(exc)}") from None
         try:
             yield self.db
-        except BaseException:
-            self.db.execute("ROLLBACK")
-            raise
-        else:
             self.db.execute("COMMIT")
+        except BaseException as exc:
+            if self.db.in_transaction:
+                self.db.execute("ROLLBACK")
+            if isinstance(exc, sqlite3.OperationalError):  # read-only, locked, disk full, I/O
+                raise StoreError(f"{self.path!r}: {_explain(exc)}") from None
+            raise
 
     # -- sweeps -----------------------------------------------------------------
 
