@@ -19,6 +19,7 @@ from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
+from urllib.request import pathname2url
 
 from coordinator.lifecycle import Ack, JobState, Outcome, compute_backoff
 
@@ -157,7 +158,22 @@ class Store:
         if not readonly:
             db = sqlite3.connect(self.path, timeout=timeout, isolation_level=None)
         else:
-            db = sqlite3.connect(f"file:{self.path}?mode=ro", uri=True, timeout=timeout, isolation_level=None)
+            uri = f"file:{pathname2url(os.path.abspath(self.path))}?mode=ro"
+            db = sqlite3.connect(uri, uri=True, timeout=timeout, isolation_level=None)
+            try:
+                db.execute("PRAGMA user_version").fetchone()
+            except sqlite3.OperationalError as exc:
+                # A WAL store in a directory we cannot write: SQLite cannot create its -shm
+                # file.  With no -wal file nobody is writing it, so it may be read as immutable.
+                db.close()
+                if "readonly" not in str(exc) and "unable to open" not in str(exc):
+                    raise  # locked, I/O: reported as they are
+                if os.path.exists(self.path + "-wal"):
+                    raise StoreError(
+                        f"{self.path!r}: cannot read it: its directory is read-only and it has a write-ahead "
+                        f"log ({self.path}-wal); copy the store and that file to a writable place"
+                    ) from None
+                db = sqlite3.connect(f"{uri}&immutable=1", uri=True, timeout=timeout, isolation_level=None)
         db.row_factory = sqlite3.Row
         db.execute(f"PRAGMA busy_timeout = {int(timeout * 1000)}")
         return db
