@@ -67,7 +67,10 @@ def load_yaml(text: str, source: str = "config") -> Any:
     if len(text) > MAX_CONFIG_TEXT:
         raise JobError(source, f"is {len(text)} characters long; at most {MAX_CONFIG_TEXT}")
     _check_flow_depth(text, source)
-    loader = yaml.SafeLoader(text)
+    try:
+        loader = yaml.SafeLoader(text)  # checks the characters: a NUL raises here
+    except yaml.YAMLError as exc:
+        raise JobError(source, f"is not valid YAML: {exc}") from None
     try:
         node = loader.get_single_node()
         if node is None:
