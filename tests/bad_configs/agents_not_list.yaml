@@ -1,0 +1,2 @@
+# expect: agents
+agents: {food: {senses: [i, f]}}

@@ -1,0 +1,3 @@
+# expect: agents[0].rewards
+agents:
+  - {name: food, senses: [i, f], rewards: {ate_food: 1}}

@@ -1,0 +1,4 @@
+# expect: world.size
+world:
+  size: 8
+  size: 9

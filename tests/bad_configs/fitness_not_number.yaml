@@ -1,0 +1,2 @@
+# expect: fitness.c_p
+fitness: {c_p: lots}

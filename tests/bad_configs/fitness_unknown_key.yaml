@@ -1,0 +1,2 @@
+# expect: fitness.c_x
+fitness: {c_f: 1, c_x: 2}

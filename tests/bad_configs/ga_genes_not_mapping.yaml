@@ -1,0 +1,3 @@
+# expect: ga.genes
+kind: ga
+ga: {genes: [r1, r3]}

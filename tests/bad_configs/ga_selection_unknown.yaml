@@ -1,0 +1,3 @@
+# expect: ga.selection
+kind: ga
+ga: {selection: roulette}

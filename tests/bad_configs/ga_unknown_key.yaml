@@ -1,0 +1,3 @@
+# expect: ga.populaton
+kind: ga
+ga: {populaton: 8}

@@ -1,0 +1,3 @@
+# expect: grid
+kind: ga
+grid: {rewards.r1: [0.3, 0.7]}

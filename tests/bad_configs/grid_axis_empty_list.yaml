@@ -1,0 +1,2 @@
+# expect: grid.rewards.r1
+grid: {rewards.r1: []}

@@ -1,0 +1,2 @@
+# expect: grid.agents.food
+grid: {agents.food: [1, 2]}

@@ -1,0 +1,2 @@
+# expect: grid.world.sise
+grid: {world.sise: [8, 10]}

@@ -1,0 +1,3 @@
+# expect: grid
+kind: grid
+world: {size: 8}

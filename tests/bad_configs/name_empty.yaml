@@ -1,0 +1,3 @@
+# expect: name
+name: ''
+grid: {rewards.r1: [0.3, 0.7]}

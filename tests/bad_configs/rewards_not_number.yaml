@@ -1,0 +1,2 @@
+# expect: rewards.r1
+rewards: {r1: lots}

@@ -1,0 +1,2 @@
+# expect: wrold
+wrold: {size: 8}

@@ -1,0 +1,2 @@
+# expect: training.gamma
+training: {gamma: 1.0}

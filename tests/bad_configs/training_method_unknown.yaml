@@ -1,0 +1,2 @@
+# expect: training.method
+training: {method: hierarchical-q}

@@ -1,0 +1,3 @@
+# expect: training.test_runs
+world: {run_steps: 100}
+training: {test_runs: 0}

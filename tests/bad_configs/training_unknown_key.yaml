@@ -1,0 +1,2 @@
+# expect: training.q_step
+training: {q_step: 1000}

@@ -1,0 +1,2 @@
+# expect: world.food_regrows
+world: {food_regrows: sometimes}

@@ -1,0 +1,2 @@
+# expect: world.nest_radius
+world: {nest_radius: -2}

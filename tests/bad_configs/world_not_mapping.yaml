@@ -1,0 +1,2 @@
+# expect: world
+world: [8, 3]

@@ -1,0 +1,2 @@
+# expect: world.radius
+world: {radius: -1}

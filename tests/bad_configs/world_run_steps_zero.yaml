@@ -1,0 +1,2 @@
+# expect: world.run_steps
+world: {run_steps: 0, food_regrows: false}

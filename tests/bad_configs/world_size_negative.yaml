@@ -1,0 +1,2 @@
+# expect: world.size
+world: {size: -5}

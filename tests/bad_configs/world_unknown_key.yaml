@@ -1,0 +1,2 @@
+# expect: world.sise
+world: {size: 8, sise: 3}

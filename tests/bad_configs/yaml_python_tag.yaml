@@ -1,0 +1,2 @@
+# expect: yaml_python_tag.yaml
+world: !!python/object/apply:os.system ['true']

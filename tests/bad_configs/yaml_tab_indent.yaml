@@ -1,0 +1,3 @@
+# expect: yaml_tab_indent.yaml
+world:
+	size: 8
