@@ -1,0 +1,271 @@
+"""Garbled, oversized and forged messages on every protocol key change nothing stored (SPEC 5).
+
+One coordinator serves the whole module (a real process on loopback, no
+worker until the end).  Raw ``session.get`` queries send what no wsweep
+program would: bytes that are not JSON, truncated or too deeply nested JSON,
+arrays, wrong versions, missing and mistyped fields, NaN, payloads over
+``protocol.MAX_REQUEST_BYTES``, batches over ``protocol.MAX_BATCH``, and
+results forged in every way the store can tell.  Each gets an error naming
+what is wrong, the coordinator counts it exactly, the store's tables are
+unchanged, and a normal sweep completes afterwards.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from typing import Any
+
+import pytest
+import zenoh
+
+from tests.service_helpers import Cluster, tiny_grid, wait_for
+from wsweep import protocol as p
+
+KEYS = (p.KEY_LEASE, p.KEY_RENEW, p.KEY_RESULT, p.KEY_RELEASE, p.KEY_SUBMIT, p.KEY_STATUS, p.KEY_RESULTS, p.KEY_JOB)
+TABLES = ("sweeps", "jobs", "attempts", "results", "generations")
+#: The paper's three agents: the states each sees.
+AGENT_STATES = (20, 10, 10)
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    c = Cluster(tmp_path_factory.mktemp("protocol_faults"))
+    c.start_coordinator()
+    yield c
+    c.close()
+
+
+@pytest.fixture(scope="module")
+def sweep(cluster) -> int:
+    """A 2 x 2 grid, queued: no worker runs until the last test."""
+    return cluster.submit(tiny_grid())
+
+
+def ask(cluster: Cluster, key: str, payload: bytes | None) -> tuple[bool, dict[str, Any]]:
+    """One raw query: (ok, decoded reply)."""
+    replies = list(cluster.session.get(key, payload=payload, timeout=30,
+                                       congestion_control=zenoh.CongestionControl.BLOCK))
+    assert len(replies) == 1, f"{key}: {len(replies)} replies"
+    reply = replies[0]
+    sample = reply.ok if reply.ok is not None else reply.err
+    return reply.ok is not None, json.loads(sample.payload.to_bytes())
+
+
+#: Stand-ins for numbers too large for a float: standard JSON, which json.loads reads as infinities.
+HUGE, MINUS_HUGE = "<1e999>", "<-1e999>"
+
+
+def message(**fields: Any) -> bytes:
+    text = json.dumps({"v": p.VERSION, **fields})
+    return text.replace(f'"{HUGE}"', "1e999").replace(f'"{MINUS_HUGE}"', "-1e999").encode()
+
+
+def snapshot(cluster: Cluster) -> dict[str, list[tuple]]:
+    db = sqlite3.connect(f"file:{cluster.db}?mode=ro", uri=True)
+    try:
+        return {t: db.execute(f"SELECT * FROM {t} ORDER BY rowid").fetchall() for t in TABLES}
+    finally:
+        db.close()
+
+
+def counters(cluster: Cluster) -> dict[str, int]:
+    return cluster.service.status(None)["counters"]
+
+
+def delta(before: dict[str, int], after: dict[str, int]) -> dict[str, int]:
+    return {k: after.get(k, 0) - before.get(k, 0) for k in after if after.get(k, 0) != before.get(k, 0)}
+
+
+def fake_result(**changes: Any) -> dict[str, Any]:
+    """A well-formed result for a job of the paper's three agents (numbers made up)."""
+    result = {
+        "F": 1.5, "P": 0.1, "fitness": 1.4, "delivered": 15, "encounters": 1,
+        "ownership": [50.0, 30.0, 20.0], "owners": [k % 3 for k in range(2000)], "visits": [1] * 2000,
+        "W": [[-0.5] * n for n in AGENT_STATES], "Q": [[[0.25] * 9 for _ in range(n)] for n in AGENT_STATES],
+        "seconds": 0.01, "steps_per_second": 1e6, "code_version": "forged", "engine": "kernel",
+    }
+    result.update(changes)
+    return result
+
+
+def garbled(key: str) -> list[tuple[bytes | None, str]]:
+    """(payload, what the error must say) that every key refuses."""
+    return [
+        (None, f"{key}: empty payload"),
+        (b"not json at all", f"{key}: not a JSON document"),
+        (b'{"v": 1, "worker": "w', f"{key}: not a JSON document"),  # truncated
+        (b"\xff\xfe\x00garbage", f"{key}: not a JSON document"),  # not UTF-8
+        (b"[1, 2, 3]", f"{key}: expected a JSON object, got list"),
+        (b'"just a string"', f"{key}: expected a JSON object, got str"),
+        (b'{"worker": "w", "max": 1}', f"{key}.v: expected protocol version 1, got None"),
+        (b'{"v": 2, "worker": "w", "max": 1}', f"{key}.v: expected protocol version 1, got 2"),
+        (b'{"v": true, "worker": "w", "max": 1}', f"{key}.v: expected protocol version 1, got True"),
+        (b'{"v": 1.0, "worker": "w", "max": 1}', f"{key}.v: expected protocol version 1, got 1.0"),
+        (b'{"v": 1, "x": NaN}', "NaN is not allowed"),
+        (b'{"v": 1, "x": -Infinity}', "-Infinity is not allowed"),
+        (b'{"v": 1, "a": ' + b"[" * 100_000 + b"]" * 100_000 + b"}", "nested too deeply"),
+        (b'{"v": 1, "worker": "a", "worker": "b", "max": 1}', "key 'worker' given twice"),
+    ]
+
+
+def malformed(key: str) -> list[tuple[bytes, str]]:
+    """Well-formed JSON with fields missing, mistyped or out of range, per key."""
+    big = ["x" * 32] * (p.MAX_BATCH + 1)
+    cases = {
+        p.KEY_LEASE: [
+            (message(max=1), "lease.worker"), (message(worker=7, max=1), "lease.worker"),
+            (message(worker="w" * (p.MAX_ID + 1), max=1), "lease.worker"), (message(worker="w"), "lease.max"),
+            (message(worker="w", max=0), "lease.max"), (message(worker="w", max="3"), "lease.max"),
+            (message(worker="w", max=True), "lease.max"), (message(worker="w", max=1e9), "lease.max"),
+            (message(worker="w", max=10_000), "lease.max"),  # a huge batch
+        ],
+        p.KEY_RENEW: [
+            (message(leases=[]), "renew.worker"), (message(worker="w"), "renew.leases"),
+            (message(worker="w", leases="abc"), "renew.leases"), (message(worker="w", leases=[1]), "renew.leases[]"),
+            (message(worker="w", leases=big), "renew.leases"),
+        ],
+        p.KEY_RELEASE: [
+            (message(leases=[]), "release.worker"), (message(worker="w", leases={"a": 1}), "release.leases"),
+            (message(worker="w", leases=[None]), "release.leases[]"),
+            (message(worker="w", leases=big), "release.leases"),
+        ],
+        p.KEY_RESULT: [
+            (message(outcomes=[]), "result.worker"), (message(worker="w"), "result.outcomes"),
+            (message(worker="w", outcomes={}), "result.outcomes"),
+            (message(worker="w", outcomes=[{"lease": "x", "job_id": 1, "error": "e"}] * (p.MAX_BATCH + 1)),
+             "result.outcomes"),
+        ],
+        p.KEY_SUBMIT: [
+            (message(), "submit.config"), (message(config=5), "submit.config"), (message(config=""), "submit.config"),
+            (message(config="x" * (1024 * 1024 + 1)), "submit.config"),
+            (message(config="grid: {rewards.r1: [1]}", overrides="a=1"), "submit.overrides"),
+            (message(config="grid: {rewards.r1: [1]}", overrides=[1]), "submit.overrides"),
+            (message(config="grid: {rewards.r1: [1]}", overrides=["no-equals"]), "--set"),
+            (message(config="grid: {rewards.r1: [1]}", overrides=["world.size=-1"]), "world.size"),
+        ],
+        p.KEY_STATUS: [
+            (message(sweep="abc"), "status.sweep"), (message(sweep=0), "status.sweep"),
+            (message(sweep=True), "status.sweep"), (message(sweep=[1]), "status.sweep"),
+            (message(sweep=999), "no sweep 999"),
+        ],
+        p.KEY_RESULTS: [
+            (message(sweep=-1), "results.sweep"), (message(sweep=1.5), "results.sweep"),
+            (message(sweep=999), "no sweep 999"),
+        ],
+        p.KEY_JOB: [
+            (message(), "job.job_id"), (message(job_id="1"), "job.job_id"), (message(job_id=0), "job.job_id"),
+            (message(job_id=2**70), "job.job_id"), (message(job_id=999), "no job 999"),
+        ],
+    }
+    return cases[key]
+
+
+def test_garbled_and_malformed_messages_on_every_key_are_refused_and_counted(cluster, sweep):
+    before, stored = counters(cluster), snapshot(cluster)
+    sent = 0
+    for key in KEYS:
+        oversized = b'{"v": 1, "pad": "' + b"x" * p.MAX_REQUEST_BYTES + b'"}'
+        for payload, expected in [*garbled(key), (oversized, f"{key}: payload of"), *malformed(key)]:
+            ok, reply = ask(cluster, key, payload)
+            sent += 1
+            assert not ok, f"{key} accepted {payload!r:.80}: {reply}"
+            assert expected in reply["error"], f"{key} {payload!r:.80}: {reply['error']}"
+            assert not reply["error"].startswith("coordinator error"), reply["error"]
+    assert sent > 150
+    assert delta(before, counters(cluster)) == {"rejected_messages": sent}
+    assert snapshot(cluster) == stored
+    assert cluster.coordinator.poll() is None
+
+
+def test_puts_on_the_query_keys_are_ignored(cluster, sweep):
+    before, stored = counters(cluster), snapshot(cluster)
+    for key in (*KEYS, p.KEY_WAKE, p.worker_key("forged")):
+        for payload in (b"garbage", message(worker="w", max=1), b""):
+            cluster.session.put(key, payload)
+    assert cluster.service.status(None)["sweeps"][0]["counts"]["queued"] == 4  # still serving
+    assert counters(cluster) == before and snapshot(cluster) == stored
+
+
+def test_forged_results_are_refused_and_counted(cluster, sweep):
+    ok, reply = ask(cluster, p.KEY_LEASE, message(worker="forger-a", max=3))
+    assert ok and len(reply["leases"]) == 3, reply
+    (l1, j1), (l2, j2), (l3, j3) = ((lease["lease"], lease["job_id"]) for lease in reply["leases"])
+
+    def send(worker: str, *outcomes: dict[str, Any]) -> list[dict[str, Any]]:
+        ok, reply = ask(cluster, p.KEY_RESULT, message(worker=worker, outcomes=list(outcomes)))
+        assert ok, reply
+        return reply["acks"]
+
+    # Legitimate moves first: j2's result is stored, l3 is handed back (j3 queued again).
+    assert send("forger-a", {"lease": l2, "job_id": j2, "result": fake_result()}) == [{"job_id": j2,
+                                                                                        "status": "stored"}]
+    assert ask(cluster, p.KEY_RELEASE, message(worker="forger-a", leases=[l3])) == (True, {"v": 1, "released": 1})
+    before, stored = counters(cluster), snapshot(cluster)
+
+    # Well-formed outcomes the store can tell are not the sender's to give.
+    acks = send("forger-a",
+                {"lease": "0" * 32, "job_id": j1, "result": fake_result()},  # a lease never granted
+                {"lease": l1, "job_id": j2, "result": fake_result()},  # the lease of another job
+                {"lease": l1, "job_id": 10_000, "error": "boom"})  # a job that does not exist
+    assert [a["status"] for a in acks] == ["rejected"] * 3
+    assert send("forger-b", {"lease": l1, "job_id": j1, "result": fake_result()}) == [  # another worker's lease
+        {"job_id": j1, "status": "rejected"}]
+    acks = send("forger-a", {"lease": l2, "job_id": j2, "result": fake_result(F=99.0)},  # j2 is done
+                {"lease": l2, "job_id": j2, "error": "boom"})
+    assert [a["status"] for a in acks] == ["duplicate"] * 2
+    assert send("forger-a", {"lease": l3, "job_id": j3, "result": fake_result()}) == [  # l3 was released
+        {"job_id": j3, "status": "late"}]
+
+    # Malformed outcomes under the sender's own current lease of j1: each refused, naming the fault.
+    w_short = [[-0.5] * 19, [-0.5] * 10, [-0.5] * 10]
+    bad = [
+        (5, "expected an object"),
+        ({"job_id": j1, "result": fake_result()}, ".lease"),
+        ({"lease": l1, "job_id": str(j1), "result": fake_result()}, ".job_id"),
+        ({"lease": l1, "job_id": j1}, "exactly one of 'result' and 'error'"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(), "error": "x"}, "exactly one of"),
+        ({"lease": l1, "job_id": j1, "error": "x" * (p.MAX_ERROR_TEXT + 1)}, ".error"),
+        ({"lease": l1, "job_id": j1, "result": [1, 2]}, "result: must be a mapping"),
+        ({"lease": l1, "job_id": j1, "result": {k: v for k, v in fake_result().items() if k != "W"}}, "result.W"),
+        ({"lease": l1, "job_id": j1, "result": {**fake_result(), "extra": 1}}, "result.extra"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(W=w_short[:1])}, "result.W: has 1 tables"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(W=w_short)}, "result.W[0]: has 19 values"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(Q=[[[0.0] * 8] * 20, [[0.0] * 9] * 10,
+                                                             [[0.0] * 9] * 10])}, "result.Q[0]"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(owners=[0] * 1999)}, "result.owners: has 1999"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(owners=[7] * 2000)}, "result.owners"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(visits=[-1] * 2000)}, "result.visits[0]"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(ownership=[100.0])}, "result.ownership"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(F=HUGE)}, "result.F: must be finite"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(W=[[HUGE] * 20, [0.0] * 10, [0.0] * 10])},
+         "result.W[0][0]: must be finite"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(steps_per_second=MINUS_HUGE)}, "result.steps_per_second"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(F="1.5")}, "result.F: must be a number"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(delivered=2.5)}, "result.delivered"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(delivered=True)}, "result.delivered"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(engine={"a": 1})}, "result.engine"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(ownership=[50.0, "30", 20.0])}, "result.ownership[1]"),
+    ]
+    acks = send("forger-a", *(outcome for outcome, _ in bad))
+    assert len(acks) == len(bad)
+    for k, (ack, (_, expected)) in enumerate(zip(acks, bad)):
+        assert ack["status"] == "rejected" and ack["error"].startswith(f"result.outcomes[{k}]"), ack
+        assert expected in ack["error"], (expected, ack)
+
+    assert delta(before, counters(cluster)) == {"rejected_outcomes": 4 + len(bad), "duplicate_outcomes": 2,
+                                                "late_outcomes": 1}
+    assert snapshot(cluster) == stored  # j1 still leased to forger-a, j2's one result, j3 queued
+    assert cluster.coordinator.poll() is None
+    assert ask(cluster, p.KEY_RELEASE, message(worker="forger-a", leases=[l1])) == (True, {"v": 1, "released": 1})
+
+
+def test_the_coordinator_still_completes_sweeps(cluster, sweep):
+    before = counters(cluster)
+    cluster.start_worker()
+    status = cluster.wait_done(sweep, 90)
+    assert status["counts"] == {"queued": 0, "leased": 0, "done": 4, "failed": 0}
+    second = cluster.submit(tiny_grid(grid={"rewards.r1": [0.5]}, name="after"))
+    assert cluster.wait_done(second, 60)["counts"]["done"] == 1
+    wait_for(lambda: counters(cluster) == before, 5, what="no new rejections")  # a normal run refuses nothing
+    assert cluster.coordinator.poll() is None
