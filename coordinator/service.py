@@ -32,6 +32,9 @@ from wsweep.zconf import ZenohOptions
 
 log = logging.getLogger("wsweep.coordinator")
 
+#: Zenoh clients retry a lost router every 1 to 4 s: leases found at start get this much more time.
+RECONNECT_GRACE = 10.0
+
 
 
 class Coordinator:
@@ -148,10 +151,12 @@ class Coordinator:
         self._advance_sweeps()
 
     def _resume(self) -> None:
-        """On start: give leases held before a restart one full lease to be renewed."""
+        """On start: give leases held before a restart a full lease, plus the time their workers
+        take to reconnect, to be renewed."""
         now = self.clock()
         with self.store.transaction() as db:
-            db.execute("UPDATE jobs SET deadline = ? WHERE state = 'leased'", (now + self.lease_seconds,))
+            db.execute("UPDATE jobs SET deadline = ? WHERE state = 'leased'",
+                       (now + self.lease_seconds + RECONNECT_GRACE,))
 
     def _advance_sweeps(self) -> None:
         """Let each running sweep queue what comes next (a grid's next chunk, a GA's next generation)."""

@@ -117,7 +117,8 @@ class Cluster:
                         0.2, f"sweep {sweep_id} to finish")
 
     def logs(self) -> str:
-        return "\n".join(f"--- {p.name}\n{p.read_text(errors='replace')[-3000:]}" for p in sorted(self.tmp.glob("*.log")))
+        logs = sorted(self.tmp.glob("*.log"))
+        return "\n".join(f"--- {p.name}\n{p.read_text(errors='replace')[-3000:]}" for p in logs)
 
     def close(self) -> None:
         for worker in self.workers:

@@ -134,8 +134,8 @@ def test_invalid_configs_are_rejected_naming_the_field_and_nothing_is_stored(clu
 def test_embedded_run_prints_the_ranked_tables_and_keeps_the_store(tmp_path):
     db = tmp_path / "run.db"
     proc = wsweep("run", "configs/quick.yaml", "--workers", "2", "--db", str(db),
-                  "--set", "training.q_steps=2000", "--set", "training.w_steps=2000", "--set", "training.test_steps=500",
-                  check=True)
+                  "--set", "training.q_steps=2000", "--set", "training.w_steps=2000",
+                  "--set", "training.test_steps=500", check=True)
     assert "Best foragers (highest F)" in proc.stdout
     assert "Best predator-avoiders" in proc.stdout
     with Store(str(db), readonly=True) as store:
