@@ -36,7 +36,6 @@ log = logging.getLogger("wsweep.coordinator")
 RECONNECT_GRACE = 10.0
 
 
-
 class Coordinator:
     """Serves the protocol of :mod:`wsweep.protocol` from a store file."""
 
