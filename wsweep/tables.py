@@ -110,6 +110,8 @@ def format_status(status: dict[str, Any]) -> str:
             last = (f["error"] or "").strip().splitlines()
             reason = last[-1] if last else ""
             lines.append(f"    failed job {f['job_id']} {f['params']} ({f['attempts']} attempts): {reason}")
+    if any(s["failed_jobs"] for s in status["sweeps"]):
+        lines.append("    (each failed job's last error line; the whole traceback: wsweep status --json)")
     if not status["sweeps"]:
         lines.append("no sweeps")
     lines.append(f"workers alive: {len(status['workers'])}" + (f" ({', '.join(status['workers'])})"
