@@ -23,7 +23,7 @@ import zenoh
 
 from coordinator import ga_driver, grid_driver
 from coordinator.report import sweep_report, sweep_summary
-from coordinator.store import Store
+from coordinator.store import Store, StoreError
 from wcore.config import MAX_CONFIG_TEXT, load_yaml
 from wcore.job import Job, JobError, Result
 from wcore.sweep import SweepConfig, parse_sweep
@@ -102,7 +102,7 @@ class Coordinator:
         while not self.stopping.is_set():
             now = self.clock()
             if now >= next_tick:
-                self.tick(now)
+                self._survive_store_fault(self.tick, now)
                 next_tick = now + self.tick_seconds
             try:
                 item = self.inbox.get(timeout=max(0.0, next_tick - self.clock()))
@@ -122,16 +122,25 @@ class Coordinator:
                 with item[1] as query:
                     query.reply_err(p.encode({"error": "the coordinator is stopping"}))
 
+    def _survive_store_fault(self, work: Callable[..., None], *args: Any) -> None:
+        """Work outside a request: a store locked past its busy timeout (or another store fault)
+        is logged rather than ending the coordinator.  The tick's work is tried again at the next
+        tick; a vanished worker's leases, if they could not be ended now, end at their deadline."""
+        try:
+            work(*args)
+        except StoreError as exc:
+            log.warning("store unavailable, will retry: %s", exc)
+
     def _dispatch(self, key: str, item: Any) -> None:
         if key == "liveliness":
-            self._liveliness_changed(item)
+            self._survive_store_fault(self._liveliness_changed, item)
             return
         with item as query:  # the context manager finishes the query, whatever happens
             try:
                 message = p.decode(query.payload.to_bytes() if query.payload is not None else None, key)
                 reply = self._handlers[key](message)
             except (p.ProtocolError, JobError) as exc:
-                self.store.count("rejected_messages")
+                self._survive_store_fault(self.store.count, "rejected_messages")
                 log.warning("rejected %s: %s", key, exc)
                 query.reply_err(p.encode({"error": str(exc)}))
                 return
