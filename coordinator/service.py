@@ -48,7 +48,7 @@ class Coordinator:
         self.clock = clock
         self.inbox: queue.Queue = queue.Queue()
         self.workers: set[str] = set()
-        self.configs: dict[int, SweepConfig] = {}
+        self.configs: dict[int, SweepConfig | None] = {}
         self.stopping = threading.Event()
         self.ready = threading.Event()
         self.store: Store | None = None
@@ -170,14 +170,25 @@ class Coordinator:
         """Let each running sweep queue what comes next (a grid's next chunk, a GA's next generation)."""
         for sweep in self.store.running_sweeps():
             config = self._config(sweep)
+            if config is None:
+                continue
             driver = ga_driver if sweep["kind"] == "ga" else grid_driver
             if driver.advance(self.store, sweep, config, self.clock()):
                 self._wake()
 
-    def _config(self, sweep: Any) -> SweepConfig:
-        """A running sweep's parsed config, parsed once."""
+    def _config(self, sweep: Any) -> SweepConfig | None:
+        """A running sweep's parsed config, parsed once; None (logged once) if it no longer validates.
+
+        A store written by an older wsweep may hold a config that today's checks refuse;
+        that sweep is left as it is, and the others carry on.
+        """
         if sweep["id"] not in self.configs:
-            self.configs[sweep["id"]] = parse_sweep(json.loads(sweep["config"]))
+            try:
+                self.configs[sweep["id"]] = parse_sweep(json.loads(sweep["config"]))
+            except (JobError, ValueError) as exc:
+                log.error("sweep %d (%s) is not advanced: its stored config no longer validates: %s",
+                          sweep["id"], sweep["name"], exc)
+                self.configs[sweep["id"]] = None
         return self.configs[sweep["id"]]
 
     def _wake(self) -> None:
