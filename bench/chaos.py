@@ -57,7 +57,7 @@ if str(ROOT) not in sys.path:  # run as a script from anywhere
 
 from coordinator.service import parse_sweep_text  # noqa: E402
 from wcore import ga  # noqa: E402
-from wcore.job import JobError, Result  # noqa: E402
+from wcore.job import Result  # noqa: E402
 from wcore.train import run_job  # noqa: E402
 
 #: Jobs of about a third of a second: long enough to be killed mid-job, short enough for a test.
@@ -436,12 +436,8 @@ def check(path: str, sweep_id: int, ref: Reference, report: Report) -> None:
 
 
 def stored_result(body: str) -> Result:
-    """A result as the store keeps it: the plain form, or the compact wire form."""
-    data = json.loads(body)
-    try:
-        return Result.from_dict(data)
-    except (JobError, TypeError, ValueError):
-        return Result.from_wire(data)
+    """A result as the store keeps it: the compact wire form."""
+    return Result.from_wire(json.loads(body))
 
 
 def _winner(generations: list[tuple[list[Any], list[float] | None]]) -> tuple[Any, float] | None:

@@ -337,7 +337,7 @@ def job_document(store: Store, job_id: int) -> dict[str, Any]:
         "state": row["state"],
         "error": row["error"],
         "job": json.loads(row["spec"]),
-        "result": json.loads(row["body"]) if row["body"] is not None else None,
+        "result": Result.from_wire(json.loads(row["body"])).to_dict() if row["body"] is not None else None,
     }
 
 
@@ -348,8 +348,8 @@ def _lease_ids(message: dict[str, Any], what: str) -> list[str]:
 def _check_outcome(raw: Any, k: int, job_of: Callable[[int], Job | None]) -> tuple[dict[str, Any] | None, str]:
     """``(outcome, "")`` for a well-formed outcome ``{lease, job_id, result|error}``, else ``(None, reason)``.
 
-    A result must be a well-formed :class:`Result` (finite numbers throughout)
-    whose tables fit the stored job it claims to be for.
+    A result must be a well-formed :class:`Result` in its compact form (finite
+    numbers throughout) whose tables fit the stored job it claims to be for.
     """
     what = f"result.outcomes[{k}]"
     try:
@@ -361,18 +361,12 @@ def _check_outcome(raw: Any, k: int, job_of: Callable[[int], Job | None]) -> tup
         if "error" in raw:
             outcome["error"] = p.get_str(raw, "error", what, p.MAX_ERROR_TEXT)
         else:
-            result = Result.from_dict(raw["result"])
-            job = job_of(outcome["job_id"])
-            if job is not None:  # no such job: the store rejects it as an unknown lease
-                result.check_shape(job)
-            outcome["result"] = result.to_dict()
+            # No such job: the store rejects it below as an unknown lease.
+            Result.check_wire(raw["result"], job_of(outcome["job_id"]))
+            outcome["result"] = raw["result"]
         return outcome, ""
     except (p.ProtocolError, JobError) as exc:
         reason = str(exc) if isinstance(exc, p.ProtocolError) else f"{what}.{exc}"
         log.warning("rejected outcome: %s", reason)
         return None, reason
 
-
-def check_job(spec: Any) -> Job:
-    """A job spec as received by a worker, validated."""
-    return Job.from_dict(spec)

@@ -130,7 +130,7 @@ def assert_one_exact_result_per_job(lan: LanCluster, sweep_id: int, jobs: int) -
     assert len(per_job) == jobs and all(row["n"] == 1 for row in per_job)
     for row in rows:
         expected = run_job(Job.from_dict(json.loads(row["spec"])))
-        assert Result.from_dict(json.loads(row["body"])).science() == expected.science(), f"job {row['id']}"
+        assert Result.from_wire(json.loads(row["body"])).science() == expected.science(), f"job {row['id']}"
 
 
 def test_the_lab_hosts_are_separate_machines(lan):

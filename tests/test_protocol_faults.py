@@ -12,10 +12,13 @@ unchanged, and a normal sweep completes afterwards.
 
 from __future__ import annotations
 
+import base64
 import json
+import math
 import sqlite3
 from typing import Any
 
+import numpy as np
 import pytest
 import zenoh
 
@@ -78,7 +81,8 @@ def delta(before: dict[str, int], after: dict[str, int]) -> dict[str, int]:
 
 
 def fake_result(**changes: Any) -> dict[str, Any]:
-    """A well-formed result for a job of the paper's three agents (numbers made up)."""
+    """A well-formed result for a job of the paper's three agents (numbers made up), in the
+    compact form workers send: the tables given (or changed) as lists are packed as sent."""
     result = {
         "F": 1.5, "P": 0.1, "fitness": 1.4, "delivered": 15, "encounters": 1,
         "ownership": [50.0, 30.0, 20.0], "owners": [k % 3 for k in range(2000)], "visits": [1] * 2000,
@@ -86,7 +90,15 @@ def fake_result(**changes: Any) -> dict[str, Any]:
         "seconds": 0.01, "steps_per_second": 1e6, "code_version": "forged", "engine": "kernel",
     }
     result.update(changes)
+    result["owners"] = pack(result["owners"], "<i1")
+    result["visits"] = pack(result["visits"], "<i8")
+    result["W"] = [pack(w, "<f8") for w in result["W"]]
+    result["Q"] = [pack([v for row in q for v in row], "<f8") for q in result["Q"]]
     return result
+
+
+def pack(values: list[float], dtype: str) -> str:
+    return base64.b64encode(np.asarray(values, dtype=dtype).tobytes()).decode("ascii")
 
 
 def garbled(key: str) -> list[tuple[bytes | None, str]]:
@@ -235,11 +247,12 @@ def test_forged_results_are_refused_and_counted(cluster, sweep):
                                                              [[0.0] * 9] * 10])}, "result.Q[0]"),
         ({"lease": l1, "job_id": j1, "result": fake_result(owners=[0] * 1999)}, "result.owners: has 1999"),
         ({"lease": l1, "job_id": j1, "result": fake_result(owners=[7] * 2000)}, "result.owners"),
-        ({"lease": l1, "job_id": j1, "result": fake_result(visits=[-1] * 2000)}, "result.visits[0]"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(visits=[-1] * 2000)}, "result.visits: holds a negative"),
         ({"lease": l1, "job_id": j1, "result": fake_result(ownership=[100.0])}, "result.ownership"),
         ({"lease": l1, "job_id": j1, "result": fake_result(F=HUGE)}, "result.F: must be finite"),
-        ({"lease": l1, "job_id": j1, "result": fake_result(W=[[HUGE] * 20, [0.0] * 10, [0.0] * 10])},
-         "result.W[0][0]: must be finite"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(W=[[math.inf] * 20, [0.0] * 10, [0.0] * 10])},
+         "result.W[0]: must hold finite numbers"),
+        ({"lease": l1, "job_id": j1, "result": {**fake_result(), "visits": "not base64!"}}, "result.visits"),
         ({"lease": l1, "job_id": j1, "result": fake_result(steps_per_second=MINUS_HUGE)}, "result.steps_per_second"),
         ({"lease": l1, "job_id": j1, "result": fake_result(F="1.5")}, "result.F: must be a number"),
         ({"lease": l1, "job_id": j1, "result": fake_result(delivered=2.5)}, "result.delivered"),

@@ -352,11 +352,12 @@ class Result:
         return cls.from_dict(d)
 
     @staticmethod
-    def check_wire(data: Any) -> dict[str, Any]:
+    def check_wire(data: Any, job: Job | None = None) -> dict[str, Any]:
         """Validate a result in the compact form without building it; returns its decoded tables.
 
-        Raises JobError naming the field for a missing or unknown key, a wrong type,
-        a table of the wrong shape or a number that is not finite.
+        Every number must be finite and of the right kind; with ``job``, the
+        tables must fit it (one per agent, each of its agent's states x 9
+        actions, owners naming its agents).  Raises JobError naming the field.
         """
         names = {*_WIRE_SCALARS, "ownership", "owners", "visits", "W", "Q"}
         d = _as_mapping(data, "result", names, required=names)
@@ -365,34 +366,37 @@ class Result:
         for name in ("delivered", "encounters"):
             _check_int(f"result.{name}", d[name], 0)
         for name in ("code_version", "engine"):
-            if not isinstance(d[name], str) or len(d[name]) > 64:
-                raise JobError(f"result.{name}", f"must be a short string, got {d[name]!r:.80}")
-        ownership = d["ownership"]
-        if not isinstance(ownership, list) or not 1 <= len(ownership) <= 64:
-            raise JobError("result.ownership", f"must be a list of 1 to 64 shares, got {ownership!r:.80}")
-        for k, share in enumerate(ownership):
-            _check_number(f"result.ownership[{k}]", share)
-        n_agents = len(ownership)
-        for name in ("W", "Q"):
-            if not isinstance(d[name], list) or len(d[name]) != n_agents:
-                raise JobError(f"result.{name}", f"must hold one table per agent ({n_agents})")
-        arrays = {
-            "owners": _unpack(d["owners"], "<i1", "result.owners", N_FULL_STATES),
-            "visits": _unpack(d["visits"], "<i8", "result.visits", N_FULL_STATES),
-            "W": [_unpack(w, "<f8", f"result.W[{i}]") for i, w in enumerate(d["W"])],
-            "Q": [_unpack(q, "<f8", f"result.Q[{i}]") for i, q in enumerate(d["Q"])],
-        }
-        owners, visits = arrays["owners"], arrays["visits"]
-        if owners.min() < -1 or owners.max() >= n_agents:
-            raise JobError("result.owners", f"owners must be agent indices or -1 (agents: {n_agents})")
+            if not isinstance(d[name], str) or not d[name] or len(d[name]) > 128:
+                raise JobError(f"result.{name}", f"must be a non-empty string, got {d[name]!r:.80}")
+        ownership = _floats("result.ownership", d["ownership"])
+        n = len(job.agents) if job is not None else len(ownership)
+        if not 1 <= n <= 64:
+            raise JobError("result.ownership", f"must hold one share per agent (1 to 64), got {len(ownership)}")
+        for name in ("ownership", "W", "Q"):
+            if len(_list(f"result.{name}", d[name])) != n:
+                raise JobError(f"result.{name}", f"has {len(d[name])} tables for a job of {n} agents")
+        owners = _unpack(d["owners"], "<i1", "result.owners", N_FULL_STATES)
+        visits = _unpack(d["visits"], "<i8", "result.visits", N_FULL_STATES)
+        if owners.min() < -1 or owners.max() >= n:
+            raise JobError("result.owners", f"names an agent outside -1 .. {n - 1}")
         if visits.min() < 0:
-            raise JobError("result.visits", "counts must not be negative")
-        for i, (w, q) in enumerate(zip(arrays["W"], arrays["Q"])):
-            if w.size == 0 or q.size != N_ACTIONS * w.size:
-                raise JobError(f"result.Q[{i}]", f"must have {N_ACTIONS} values per state of W[{i}] ({w.size})")
-            if not (np.isfinite(w).all() and np.isfinite(q).all()):
-                raise JobError(f"result.W[{i}]", "tables must hold finite numbers")
-        return arrays
+            raise JobError("result.visits", "holds a negative count")
+        W, Q = [], []
+        for i in range(n):
+            w = _unpack(d["W"][i], "<f8", f"result.W[{i}]")
+            q = _unpack(d["Q"][i], "<f8", f"result.Q[{i}]")
+            states = job.agents[i].n_states if job is not None else w.size
+            if w.size != states or w.size == 0:
+                name = job.agents[i].name if job is not None else str(i)
+                raise JobError(f"result.W[{i}]", f"has {w.size} values; agent {name!r} has {states} states")
+            if q.size != N_ACTIONS * states:
+                raise JobError(f"result.Q[{i}]", f"must be {states} states x {N_ACTIONS} actions")
+            for path, table in ((f"result.W[{i}]", w), (f"result.Q[{i}]", q)):
+                if not np.isfinite(table).all():
+                    raise JobError(path, "must hold finite numbers only")
+            W.append(w)
+            Q.append(q)
+        return {"owners": owners, "visits": visits, "W": W, "Q": Q}
 
     @classmethod
     def from_dict(cls, data: Any) -> Result:
@@ -426,24 +430,6 @@ class Result:
             engine=d["engine"],
         )
 
-    def check_shape(self, job: Job) -> None:
-        """Check that the tables fit ``job``: one per agent, each the size of its agent's state space."""
-        n = len(job.agents)
-        for name in ("ownership", "W", "Q"):
-            if len(getattr(self, name)) != n:
-                raise JobError(f"result.{name}", f"has {len(getattr(self, name))} tables for a job of {n} agents")
-        for name in ("owners", "visits"):
-            if len(getattr(self, name)) != N_FULL_STATES:
-                raise JobError(f"result.{name}", f"has {len(getattr(self, name))} entries, not {N_FULL_STATES}")
-        if any(not -1 <= owner < n for owner in self.owners):
-            raise JobError("result.owners", f"names an agent outside -1 .. {n - 1}")
-        for i, agent in enumerate(job.agents):
-            if len(self.W[i]) != agent.n_states:
-                raise JobError(f"result.W[{i}]", f"has {len(self.W[i])} values; agent {agent.name!r} has "
-                               f"{agent.n_states} states")
-            if len(self.Q[i]) != agent.n_states or any(len(row) != N_ACTIONS for row in self.Q[i]):
-                raise JobError(f"result.Q[{i}]", f"must be {agent.n_states} states x {N_ACTIONS} actions")
-
 
 _WIRE_SCALARS = ("F", "P", "fitness", "delivered", "encounters", "seconds", "steps_per_second",
                  "code_version", "engine")
@@ -462,9 +448,10 @@ def _unpack(text: Any, dtype: str, path: str, length: int | None = None) -> np.n
     except (binascii.Error, ValueError):
         raise JobError(path, "is not valid base64") from None
     itemsize = np.dtype(dtype).itemsize
-    if len(raw) % itemsize or (length is not None and len(raw) != length * itemsize):
-        expected = f"{length} values" if length is not None else f"a whole number of {itemsize}-byte values"
-        raise JobError(path, f"holds {len(raw)} bytes, expected {expected}")
+    if len(raw) % itemsize:
+        raise JobError(path, f"holds {len(raw)} bytes, not a whole number of {itemsize}-byte values")
+    if length is not None and len(raw) != length * itemsize:
+        raise JobError(path, f"has {len(raw) // itemsize} entries, not {length}")
     return np.frombuffer(raw, dtype=dtype)
 
 

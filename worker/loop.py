@@ -164,7 +164,7 @@ class Worker:
         started = time.perf_counter()
         try:
             result = self.run_job(Job.from_dict(held.spec))
-            outcome = {"lease": held.lease, "job_id": held.job_id, "result": result.to_dict()}
+            outcome = {"lease": held.lease, "job_id": held.job_id, "result": result.to_wire()}
             self.stats.done += 1
         except Exception:
             error = traceback.format_exc()[-p.MAX_ERROR_TEXT:]
