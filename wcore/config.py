@@ -28,7 +28,7 @@ from typing import Any
 import yaml
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
-from wcore.job import PAPER_REWARD_NAMES, Agent, Job, JobError, _as_mapping, _check_number
+from wcore.job import PAPER_REWARD_NAMES, Job, JobError, _as_mapping, _check_number
 
 #: The paper's best forager (paper 4.2), the default reward parameters.
 DEFAULT_REWARDS: dict[str, float] = dict(zip(PAPER_REWARD_NAMES, (0.7, 0.0, 0.1, 0.0, 0.5, 0.0)))
@@ -188,9 +188,9 @@ def job_from_config(data: Any, *, allowed_extra: set[str] = frozenset()) -> Job:
         rewards = _as_mapping(a.get("rewards", {}), f"{path}.rewards", None)
         a["rewards"] = {e: _param(params, v, f"{path}.rewards.{e}") for e, v in rewards.items()}
         a["else"] = _param(params, a.get("else", 0.0), f"{path}.else")
-        agents.append(Agent.from_dict(a, path))
+        agents.append(a)
     job = {key: d[key] for key in ("world", "training", "fitness", "seed") if key in d}
-    job["agents"] = [a.to_dict() for a in agents]
+    job["agents"] = agents  # validated by Job.from_dict, errors naming agents[k]
     return Job.from_dict(job)
 
 

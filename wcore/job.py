@@ -174,7 +174,7 @@ class Agent:
             rewards=tuple((str(k), v) for k, v in rewards.items()),
             else_reward=d.get("else", 0.0),
         )
-        agent.validate(path)
+        agent.validate(path)  # here, to name the path; Job.__post_init__ checks again under agents[k]
         return agent
 
 

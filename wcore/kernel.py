@@ -28,12 +28,13 @@ writable, or ``NUMBA_CACHE_DIR``).
 from __future__ import annotations
 
 import functools
+import math
 from typing import NamedTuple
 
 import numba
 import numpy as np
 
-from wcore.job import EVENTS, N_ACTIONS, N_FULL_STATES, SENSES, Agent, Job, World
+from wcore.job import EVENTS, N_ACTIONS, N_FULL_STATES, SENSES, Job, World
 from wcore.rng import below, initial_state, uniform
 from wcore.wlearning import Outcome, agent_reward
 from wcore.world import (
@@ -110,24 +111,25 @@ def _wrap(d: int, size: int) -> int:
 
 
 def agent_tables(job: Job) -> KernelAgents:
-    """Flatten the job's agents: W offsets, full-state maps and reward tables (once per collection)."""
-    return _agent_tables(job.agents)
+    """Flatten the job's agents: W offsets, full-state maps (once per set of senses) and reward tables."""
+    w_offset, state_map = _sense_tables(tuple(a.senses for a in job.agents))
+    masks = range(1 << len(EVENTS))
+    reward_table = np.array([[agent_reward(a, m) for m in masks] for a in job.agents], dtype=np.float64)
+    return KernelAgents(len(job.agents), w_offset, state_map, reward_table)
 
 
 @functools.lru_cache(maxsize=64)
-def _agent_tables(collection: tuple[Agent, ...]) -> KernelAgents:
-    # Cached and shared between jobs: the kernel only reads these arrays.
-    sizes = [a.n_states for a in collection]
+def _sense_tables(senses: tuple[tuple[str, ...], ...]) -> tuple[np.ndarray, np.ndarray]:
+    # Cached and shared between jobs (a sweep varies rewards, not senses): the kernel only reads them.
+    sizes = [math.prod(SENSES[s] for s in agent) for agent in senses]
     w_offset = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
     x = np.arange(N_FULL_STATES)
     digits = {"i": x // 1000, "n": x // 100 % 10, "f": x // 10 % 10, "p": x % 10}
-    state_map = np.zeros((len(collection), N_FULL_STATES), dtype=np.int64)
-    for i, agent in enumerate(collection):
-        for sense in agent.senses:  # mixed radix in listed order, as wlearning.agent_state
+    state_map = np.zeros((len(senses), N_FULL_STATES), dtype=np.int64)
+    for i, agent in enumerate(senses):
+        for sense in agent:  # mixed radix in listed order, as wlearning.agent_state
             state_map[i] = state_map[i] * SENSES[sense] + digits[sense]
-    masks = range(1 << len(EVENTS))
-    reward_table = np.array([[agent_reward(a, m) for m in masks] for a in collection], dtype=np.float64)
-    return KernelAgents(len(collection), w_offset, state_map, reward_table)
+    return w_offset, state_map
 
 
 def run(job: Job) -> Outcome:

@@ -18,6 +18,7 @@ what the sweep varies, and the same genome always gets the same fitness.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import re
@@ -27,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from wcore.config import JOB_KEYS, apply_overrides, job_from_config, used_reward_params
+from wcore.config import JOB_KEYS, job_from_config, used_reward_params
 from wcore.job import MAX_SEED, Job, JobError, _as_mapping, _check_int
 
 SWEEP_KEYS = {"name", "kind", "seed", "replicates", "retries", "grid", "ga"}
@@ -63,15 +64,15 @@ class SweepConfig:
 
     def job(self, params: dict[str, Any], replicate: int) -> Job:
         """The job for one point (``params``: dotted path -> value) and one replicate."""
-        data = apply_overrides(self.base, [])
+        data = dict(self.base)  # copied only along the paths set: the base is never changed
         for path, value in params.items():
             *parents, leaf = path.split(".")
             node = data
             for part in parents:
-                node = node.setdefault(part, {})
+                node[part] = node = dict(node.get(part, {}))
             node[leaf] = value
-        job = job_from_config(data)
-        return replace(job, seed=job_seed(self.seed, replicate))
+        data["seed"] = job_seed(self.seed, replicate)
+        return job_from_config(data)
 
     def grid_points(self) -> Iterator[dict[str, Any]]:
         """Every point of the grid, in a fixed order, one at a time."""
@@ -90,6 +91,7 @@ class SweepConfig:
         return d
 
 
+@functools.lru_cache(maxsize=4096)
 def job_seed(sweep_seed: int, replicate: int) -> int:
     """The job seed of replicate ``replicate`` in a sweep seeded ``sweep_seed`` (63 bits)."""
     state = np.random.SeedSequence([sweep_seed, replicate]).generate_state(1, np.uint64)[0]

@@ -74,10 +74,8 @@ def owner_map(job: Job, W: list[list[float]]) -> tuple[int, ...]:
 
 def shares(owners: tuple[int, ...], n_agents: int) -> tuple[float, ...]:
     """Each agent's share of the owned states, in percent."""
-    counts = [0] * n_agents
-    for o in owners:
-        if o >= 0:
-            counts[o] += 1
+    owned = np.asarray(owners)
+    counts = np.bincount(owned[owned >= 0], minlength=n_agents).tolist()
     total = sum(counts)
     return tuple(100.0 * c / total for c in counts)
 

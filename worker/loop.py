@@ -44,6 +44,8 @@ log = logging.getLogger("wsweep.worker")
 #: A batch of leases should hold about this many seconds of work: few round trips for tiny
 #: jobs, no hoarding of long ones at the end of a sweep.
 BATCH_SECONDS = 0.1
+#: Outcomes of short jobs travel in batches; none waits longer than this to be sent.
+SEND_WAIT = 0.05
 #: How long a query to the coordinator may take before it counts as unanswered.
 QUERY_TIMEOUT = 10.0
 
@@ -102,6 +104,7 @@ class Worker:
         self._next_send = 0.0
         self._next_renew = clock() + self.lease_seconds / 3
         self._give_up_at = float("inf")  # set when the main thread stops: outcomes are sent 10 s more
+        self._outbox_since = 0.0  # when the oldest outcome in the outbox was added
         self._send_backoff = 0.0
         self._reported_unreachable = False
 
@@ -155,6 +158,8 @@ class Worker:
         outcome = self._execute(self.running)
         with self.cond:
             self.running = None
+            if not self.outbox:
+                self._outbox_since = self.clock()
             self.outbox.append(outcome)
             self._idle_since = self.clock()
             self.cond.notify_all()
@@ -186,10 +191,10 @@ class Worker:
         and nothing is left to send."""
         now = self.clock()
         with self.cond:
-            outbox = list(self.outbox[: p.MAX_BATCH])
+            outbox = list(self.outbox[: p.MAX_BATCH]) if self._send_due(now) else []
             need_jobs = self._need_jobs(now)
             renew = self._held_leases()
-        if outbox and now >= self._next_send:
+        if outbox:
             self._send(outbox)
         if need_jobs:
             self._lease()
@@ -203,11 +208,11 @@ class Worker:
             now = self.clock()
             if self.done.is_set() and (not self.outbox or now > self._give_up_at):
                 return False
-            if (self.outbox and now >= self._next_send) or self._need_jobs(now):
+            if self._send_due(now) or self._need_jobs(now):
                 return True
             deadlines = [self._next_renew if renew else now + 1.0, now + 1.0]
             if self.outbox:
-                deadlines.append(self._next_send)
+                deadlines.append(max(self._next_send, self._outbox_since + SEND_WAIT))
             if not self.ready:
                 deadlines.append(self._next_poll)
             self.cond.wait(max(0.0, min(deadlines) - self.clock()))
@@ -219,19 +224,32 @@ class Worker:
         running = [self.running.lease] if self.running else []
         return [h.lease for h in self.ready] + running + [o["lease"] for o in self.outbox]
 
+    def _batch(self) -> int:
+        """Jobs in a batch: about BATCH_SECONDS of work (one until a job has been timed)."""
+        average = self.stats.job_seconds / self.stats.jobs if self.stats.jobs else 0.0
+        return 1 if average == 0 else max(1, min(p.MAX_BATCH, int(BATCH_SECONDS / average)))
+
     def _need_jobs(self, now: float) -> bool:
-        """(Under self.cond.) Time to ask for leases: none in hand ahead of the running job."""
-        return (not self.stopping.is_set() and not self.done.is_set() and not self.ready
+        """(Under self.cond.) Time to ask for leases: less than half a batch in hand ahead of the
+        running job (for long jobs: none)."""
+        return (not self.stopping.is_set() and not self.done.is_set() and 2 * len(self.ready) < self._batch()
                 and now >= self._next_poll and self._room() > 0)
 
     def _room(self) -> int:
-        """How many jobs to ask for: about BATCH_SECONDS of work, within max_jobs."""
-        average = self.stats.job_seconds / self.stats.jobs if self.stats.jobs else 0.0
-        want = 1 if average == 0 else max(1, min(p.MAX_BATCH, int(BATCH_SECONDS / average)))
+        """How many jobs to ask for: enough for a batch in hand, within max_jobs."""
+        want = self._batch() - len(self.ready)
         if self.max_jobs is not None:
             in_hand = len(self.ready) + (self.running is not None)
             want = min(want, self.max_jobs - self.stats.jobs - in_hand)
         return want
+
+    def _send_due(self, now: float) -> bool:
+        """(Under self.cond.) Time to send outcomes: half a batch is waiting, or the oldest has
+        waited SEND_WAIT, or there is nothing left to run; not before a backoff ends."""
+        if not self.outbox or now < self._next_send:
+            return False
+        return (2 * len(self.outbox) >= self._batch() or now - self._outbox_since >= SEND_WAIT
+                or not self.ready or self.stopping.is_set() or self.done.is_set())
 
     def _query(self, key: str, message: dict[str, Any]) -> dict[str, Any] | None:
         """One request to the coordinator: its reply, or None if none came (coordinator away)."""
