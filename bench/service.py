@@ -105,12 +105,12 @@ def memory(workers: int) -> None:
         submitted = rss_kib(pid)
         print(f"memory: coordinator RSS {before / 1024:.0f} MiB before; a {100 * 100 * 10}-job grid stored in "
               f"{time.monotonic() - started:.1f} s; RSS {submitted / 1024:.0f} MiB after")
-        peak = submitted
-        for _ in range(20):
-            time.sleep(0.5)
-            peak = max(peak, rss_kib(pid))
-        done = cluster.sweep_status(sweep_id)["counts"]["done"]
-        print(f"memory: while {workers} workers worked through {done} of its jobs, peak RSS {peak / 1024:.0f} MiB")
+        samples = []
+        for _ in range(8):
+            time.sleep(5)
+            samples.append((cluster.sweep_status(sweep_id)["counts"]["done"], rss_kib(pid)))
+        series = ", ".join(f"{done} done: {rss / 1024:.0f}" for done, rss in samples)
+        print(f"memory: RSS (MiB) while {workers} workers work through it: {series}")
 
     with_cluster(workers, run)
 

@@ -50,7 +50,7 @@ def run_job(job: Job, engine: str = "kernel") -> Result:
         W=tuple(tuple(w) for w in outcome.W),
         Q=tuple(tuple(tuple(row) for row in q) for q in outcome.Q),
         seconds=seconds,
-        steps_per_second=steps / seconds if seconds > 0 else float("inf"),
+        steps_per_second=steps / max(seconds, 1e-9),  # finite: a clock too coarse to see the job
         code_version=wcore.__version__,
         engine=engine,
     )

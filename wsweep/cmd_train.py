@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 from wcore.config import apply_overrides, job_from_config, load_yaml
 from wcore.job import PAPER_REWARD_NAMES, JobError
 from wcore.report import format_owner_map, format_summary, format_w_listing
 from wcore.train import run_job
+from wsweep.sweeps import read_config_text
 
 EXAMPLE = """example:
   wsweep train --rewards 0.7,0,0.1,0,0.5,0 --seed 3
@@ -59,11 +59,7 @@ def _config(args: argparse.Namespace) -> dict:
     """The job config: the file, then --rewards and --seed, then each --set."""
     data = {}
     if args.config:
-        try:
-            text = Path(args.config).read_text()
-        except OSError as exc:
-            raise JobError("--config", f"cannot read {args.config!r}: {exc.strerror}") from None
-        data = load_yaml(text, args.config) or {}
+        data = load_yaml(read_config_text(args.config, "--config"), args.config) or {}
         if not isinstance(data, dict):
             raise JobError(args.config, f"must be a mapping, got {data!r:.80}")
     if args.rewards is not None:

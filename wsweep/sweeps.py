@@ -14,17 +14,23 @@ from wsweep.client import RemoteService
 from wsweep.progress import Progress
 
 
-def read_config(path: str, overrides: list[str]) -> tuple[str, SweepConfig]:
-    """The config file's text, validated here first so bad input never reaches the coordinator."""
+def read_config_text(path: str, flag: str = "CONFIG") -> str:
+    """A config file's text: UTF-8, at most MAX_CONFIG_TEXT characters; errors name ``flag``."""
     try:
         with open(path, encoding="utf-8") as f:
             text = f.read(MAX_CONFIG_TEXT + 1)  # never the whole of a huge file
     except OSError as exc:
-        raise JobError("CONFIG", f"cannot read {path!r}: {exc.strerror}") from None
+        raise JobError(flag, f"cannot read {path!r}: {exc.strerror}") from None
     except UnicodeDecodeError:
-        raise JobError("CONFIG", f"{path!r} is not UTF-8 text") from None
+        raise JobError(flag, f"{path!r} is not UTF-8 text") from None
     if len(text) > MAX_CONFIG_TEXT:
         raise JobError(path, f"is longer than the limit of {MAX_CONFIG_TEXT} characters")
+    return text
+
+
+def read_config(path: str, overrides: list[str]) -> tuple[str, SweepConfig]:
+    """The config file's text, validated here first so bad input never reaches the coordinator."""
+    text = read_config_text(path)
     return text, parse_sweep_text(text, path, overrides)
 
 
