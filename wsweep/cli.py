@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 import zenoh
@@ -51,6 +52,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ServiceError, StoreError) as exc:
         print(f"wsweep {args.command}: error: {exc}", file=sys.stderr)
         return 1
+    except BrokenPipeError:  # e.g. `wsweep show 3 | head`: the reader left; not an error of ours
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:
         print(f"wsweep {args.command}: interrupted", file=sys.stderr)
         return 130
