@@ -112,10 +112,15 @@ def _wrap(d: int, size: int) -> int:
 
 def agent_tables(job: Job) -> KernelAgents:
     """Flatten the job's agents: W offsets, full-state maps (once per set of senses) and reward tables."""
-    w_offset, state_map = _sense_tables(tuple(a.senses for a in job.agents))
+    w_offset, state_map = sense_tables(job)
     masks = range(1 << len(EVENTS))
     reward_table = np.array([[agent_reward(a, m) for m in masks] for a in job.agents], dtype=np.float64)
     return KernelAgents(len(job.agents), w_offset, state_map, reward_table)
+
+
+def sense_tables(job: Job) -> tuple[np.ndarray, np.ndarray]:
+    """Agent i's W row for full state x is ``w_offset[i] + state_map[i, x]``."""
+    return _sense_tables(tuple(a.senses for a in job.agents))
 
 
 @functools.lru_cache(maxsize=64)

@@ -23,7 +23,7 @@ import numpy as np
 
 import wcore
 from wcore.job import N_FULL_STATES, Job, JobError, Result
-from wcore.kernel import agent_tables
+from wcore.kernel import sense_tables
 from wcore.selection import engine_for
 from wcore.wlearning import run as run_reference
 from wcore.world import NONE, AntWorld
@@ -65,8 +65,8 @@ def rates(job: Job, delivered: int, encounters: int) -> tuple[float, float]:
 
 def owner_map(job: Job, W: list[list[float]]) -> tuple[int, ...]:
     """Owner of each full state: argmax_i W_i(s_i(x)) (ties: lowest index), -1 where n == 9."""
-    state_map = agent_tables(job).state_map
-    ws = np.array([np.asarray(w)[state_map[i]] for i, w in enumerate(W)])
+    w_offset, state_map = sense_tables(job)
+    ws = np.array([v for w in W for v in w])[w_offset[:, None] + state_map]  # [agent, full state]
     owners = np.argmax(ws, axis=0)  # the first maximum: ties to the lowest index
     owners[np.arange(N_FULL_STATES) // 100 % 10 == NONE] = -1
     return tuple(owners.tolist())
