@@ -16,6 +16,7 @@ import base64
 import json
 import math
 import sqlite3
+import zlib
 from typing import Any
 
 import numpy as np
@@ -90,15 +91,16 @@ def fake_result(**changes: Any) -> dict[str, Any]:
         "seconds": 0.01, "steps_per_second": 1e6, "code_version": "forged", "engine": "kernel",
     }
     result.update(changes)
-    result["owners"] = pack(result["owners"], "<i1")
-    result["visits"] = pack(result["visits"], "<i8")
+    result["owners"] = pack(result["owners"], "<i1", deflate=True)
+    result["visits"] = pack(result["visits"], "<i8", deflate=True)
     result["W"] = [pack(w, "<f8") for w in result["W"]]
     result["Q"] = [pack([v for row in q for v in row], "<f8") for q in result["Q"]]
     return result
 
 
-def pack(values: list[float], dtype: str) -> str:
-    return base64.b64encode(np.asarray(values, dtype=dtype).tobytes()).decode("ascii")
+def pack(values: list[float], dtype: str, deflate: bool = False) -> str:
+    raw = np.asarray(values, dtype=dtype).tobytes()
+    return base64.b64encode(zlib.compress(raw) if deflate else raw).decode("ascii")
 
 
 def garbled(key: str) -> list[tuple[bytes | None, str]]:

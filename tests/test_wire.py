@@ -2,12 +2,17 @@
 
 import base64
 import json
+import zlib
 
 import pytest
 
 from wcore.config import job_from_config
 from wcore.job import JobError, Result
 from wcore.train import run_job
+
+
+def deflated(raw: bytes) -> str:
+    return base64.b64encode(zlib.compress(raw)).decode()
 
 
 @pytest.fixture(scope="module")
@@ -28,8 +33,10 @@ def test_the_compact_form_round_trips_exactly_through_json(result):
         (lambda d: d.update(extra=1), "result.extra"),
         (lambda d: d.update(F="7"), "result.F"),
         (lambda d: d.update(owners="not base64!"), "result.owners"),
-        (lambda d: d.update(owners=base64.b64encode(b"\0" * 10).decode()), "result.owners"),
-        (lambda d: d.update(owners=base64.b64encode(b"\x07" * 2000).decode()), "result.owners"),
+        (lambda d: d.update(owners=base64.b64encode(b"\0" * 10).decode()), "result.owners"),  # not deflated
+        (lambda d: d.update(owners=deflated(b"\0" * 10)), "result.owners"),  # too short
+        (lambda d: d.update(owners=deflated(b"\0" * 20_000)), "result.owners"),  # inflates too far
+        (lambda d: d.update(owners=deflated(b"\x07" * 2000)), "result.owners"),  # no such agent
         (lambda d: d["W"].pop(), "result.W"),
         (lambda d: d["Q"].__setitem__(0, d["Q"][1]), "result.Q[0]"),
         (lambda d: d["W"].__setitem__(0, base64.b64encode(b"\0\0\0\0\0\0\xf8\x7f" * 20).decode()), "result.W[0]"),

@@ -18,6 +18,7 @@ import base64
 import binascii
 import dataclasses
 import math
+import zlib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -328,15 +329,14 @@ class Result:
     # -- the compact form, for the wire and the store ------------------------------------
     #
     # The same values with the tables packed as base64 of little-endian arrays
-    # (owners int8, visits int64, W and Q float64, Q row-major): exact, and about
-    # a hundred times cheaper to encode, decode and check than lists of numbers,
-    # which is what lets a coordinator take a thousand results a second.
+    # (owners int8 and visits int64, both deflated; W and Q float64, Q row-major):
+    # exact, small, and far cheaper to encode, decode and check than lists of numbers.
 
     def to_wire(self) -> dict[str, Any]:
         d = {name: getattr(self, name) for name in _WIRE_SCALARS}
         d["ownership"] = list(self.ownership)
-        d["owners"] = _pack(self.owners, "<i1")
-        d["visits"] = _pack(self.visits, "<i8")
+        d["owners"] = _pack(self.owners, "<i1", deflate=True)
+        d["visits"] = _pack(self.visits, "<i8", deflate=True)
         d["W"] = [_pack(w, "<f8") for w in self.W]
         d["Q"] = [_pack(q, "<f8") for q in self.Q]
         return d
@@ -375,8 +375,8 @@ class Result:
         for name in ("ownership", "W", "Q"):
             if len(_list(f"result.{name}", d[name])) != n:
                 raise JobError(f"result.{name}", f"has {len(d[name])} tables for a job of {n} agents")
-        owners = _unpack(d["owners"], "<i1", "result.owners", N_FULL_STATES)
-        visits = _unpack(d["visits"], "<i8", "result.visits", N_FULL_STATES)
+        owners = _unpack(d["owners"], "<i1", "result.owners", N_FULL_STATES, deflate=True)
+        visits = _unpack(d["visits"], "<i8", "result.visits", N_FULL_STATES, deflate=True)
         if owners.min() < -1 or owners.max() >= n:
             raise JobError("result.owners", f"names an agent outside -1 .. {n - 1}")
         if visits.min() < 0:
@@ -435,12 +435,16 @@ _WIRE_SCALARS = ("F", "P", "fitness", "delivered", "encounters", "seconds", "ste
                  "code_version", "engine")
 
 
-def _pack(values: Any, dtype: str) -> str:
-    return base64.b64encode(np.asarray(values, dtype=dtype).tobytes()).decode("ascii")
+def _pack(values: Any, dtype: str, deflate: bool = False) -> str:
+    raw = np.asarray(values, dtype=dtype).tobytes()
+    return base64.b64encode(zlib.compress(raw, 1) if deflate else raw).decode("ascii")
 
 
-def _unpack(text: Any, dtype: str, path: str, length: int | None = None) -> np.ndarray:
-    """A packed table back as an array; JobError naming ``path`` if it is not one."""
+def _unpack(text: Any, dtype: str, path: str, length: int | None = None, deflate: bool = False) -> np.ndarray:
+    """A packed table back as an array; JobError naming ``path`` if it is not one.
+
+    A deflated table must have a known ``length``: it is never inflated past it.
+    """
     if not isinstance(text, str):
         raise JobError(path, f"must be a base64 string, got {type(text).__name__}")
     try:
@@ -448,6 +452,14 @@ def _unpack(text: Any, dtype: str, path: str, length: int | None = None) -> np.n
     except (binascii.Error, ValueError):
         raise JobError(path, "is not valid base64") from None
     itemsize = np.dtype(dtype).itemsize
+    if deflate:
+        inflater = zlib.decompressobj()
+        try:
+            raw = inflater.decompress(raw, length * itemsize + 1)
+        except zlib.error:
+            raise JobError(path, "is not valid deflate data") from None
+        if not inflater.eof or inflater.unconsumed_tail:
+            raise JobError(path, f"inflates to more than {length} entries, or is cut short")
     if len(raw) % itemsize:
         raise JobError(path, f"holds {len(raw)} bytes, not a whole number of {itemsize}-byte values")
     if length is not None and len(raw) != length * itemsize:
