@@ -392,9 +392,6 @@ class Store:
                 self._fail_attempt(row["id"], row["lease"], Outcome.LAPSED, reason, now)
         return [row["id"] for row in rows]
 
-    def workers_with_leases(self) -> list[str]:
-        return [row[0] for row in self.db.execute("SELECT DISTINCT worker FROM jobs WHERE state = 'leased'")]
-
     # -- outcomes -----------------------------------------------------------------
 
     def record_outcomes(self, worker: str, outcomes: list[dict[str, Any]], now: float | None = None) -> list[Ack]:

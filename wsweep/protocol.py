@@ -30,7 +30,6 @@ whose payload is ``{"error": message}``; the message names the bad field.
 from __future__ import annotations
 
 import json
-import math
 from typing import Any
 
 PREFIX = "wsweep"
@@ -131,9 +130,3 @@ def get_sweep_ref(message: dict[str, Any], what: str) -> int | str | None:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise ProtocolError(f"{what}.sweep: expected a sweep id, 'latest' or null, got {value!r:.80}")
     return value
-
-
-def check_finite(value: Any, what: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ProtocolError(f"{what}: expected a finite number, got {value!r:.80}")
-    return float(value)
