@@ -56,7 +56,7 @@ if str(ROOT) not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, str(ROOT))
 
 from coordinator.service import parse_sweep_text  # noqa: E402
-from wcore import ga  # noqa: E402
+from wcore import codec, ga  # noqa: E402
 from wcore.job import Result  # noqa: E402
 from wcore.train import run_job  # noqa: E402
 
@@ -437,7 +437,7 @@ def check(path: str, sweep_id: int, ref: Reference, report: Report) -> None:
 
 def stored_result(body: str) -> Result:
     """A result as the store keeps it: the compact wire form."""
-    return Result.from_wire(json.loads(body))
+    return codec.from_wire(json.loads(body))
 
 
 def _winner(generations: list[tuple[list[Any], list[float] | None]]) -> tuple[Any, float] | None:

@@ -24,9 +24,11 @@ import zenoh
 from coordinator import ga_driver, grid_driver
 from coordinator.report import sweep_report, sweep_summary
 from coordinator.store import Store, StoreError
+from wcore import codec
 from wcore.config import MAX_CONFIG_TEXT, load_yaml
-from wcore.job import Job, JobError, Result
+from wcore.job import Job
 from wcore.sweep import SweepConfig, parse_sweep
+from wcore.validate import JobError
 from wsweep import protocol as p
 from wsweep.zconf import ZenohOptions
 
@@ -347,7 +349,7 @@ def job_document(store: Store, job_id: int) -> dict[str, Any]:
         "state": row["state"],
         "error": row["error"],
         "job": json.loads(row["spec"]),
-        "result": Result.from_wire(json.loads(row["body"])).to_dict() if row["body"] is not None else None,
+        "result": codec.from_wire(json.loads(row["body"])).to_dict() if row["body"] is not None else None,
     }
 
 
@@ -372,7 +374,7 @@ def _check_outcome(raw: Any, k: int, job_of: Callable[[int], Job | None]) -> tup
             outcome["error"] = p.get_str(raw, "error", what, p.MAX_ERROR_TEXT)
         else:
             # No such job: the store rejects it below as an unknown lease.
-            Result.check_wire(raw["result"], job_of(outcome["job_id"]))
+            codec.check_wire(raw["result"], job_of(outcome["job_id"]))
             outcome["result"] = raw["result"]
         return outcome, ""
     except (p.ProtocolError, JobError) as exc:

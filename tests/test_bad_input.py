@@ -28,7 +28,7 @@ import zenoh
 
 from tests.service_helpers import ROOT, Cluster
 from wcore.config import MAX_CONFIG_TEXT, load_yaml
-from wcore.job import JobError
+from wcore.validate import JobError
 from wsweep import protocol as p
 from wsweep.cli import main
 

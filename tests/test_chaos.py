@@ -17,7 +17,8 @@ import pytest
 
 from coordinator.store import Store
 from tests.service_helpers import ROOT, Cluster, tiny_grid, wait_for, wsweep
-from wcore.job import Job, Result
+from wcore import codec
+from wcore.job import Job
 from wcore.train import run_job
 
 _spec = importlib.util.spec_from_file_location("chaos", ROOT / "bench" / "chaos.py")
@@ -99,7 +100,7 @@ def test_a_job_that_always_raises_is_retried_then_failed_visibly_and_the_rest_co
     assert len(others) == 3
     for row in others:
         expected = run_job(Job.from_dict(json.loads(row["spec"])))
-        assert Result.from_wire(json.loads(row["body"])).science() == expected.science()
+        assert codec.from_wire(json.loads(row["body"])).science() == expected.science()
 
     text = wsweep("status", str(sweep_id), *cluster.connect_args, check=True).stdout
     assert f"failed job {failed['job_id']}" in text and "(3 attempts)" in text and "PoisonedJobError" in text

@@ -29,7 +29,7 @@ from wcore.ga import (
     sel_tournament,
     sel_truncation,
 )
-from wcore.job import JobError
+from wcore.validate import JobError
 
 LO, HI = bounds(PAPER_GENES)
 A = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)

@@ -24,7 +24,8 @@ import pytest
 from coordinator.store import Store
 from tests import netns
 from tests.service_helpers import ROOT, tiny_grid, wait_for
-from wcore.job import Job, Result
+from wcore import codec
+from wcore.job import Job
 from wcore.train import run_job
 
 REASON = netns.unavailable()
@@ -130,7 +131,7 @@ def assert_one_exact_result_per_job(lan: LanCluster, sweep_id: int, jobs: int) -
     assert len(per_job) == jobs and all(row["n"] == 1 for row in per_job)
     for row in rows:
         expected = run_job(Job.from_dict(json.loads(row["spec"])))
-        assert Result.from_wire(json.loads(row["body"])).science() == expected.science(), f"job {row['id']}"
+        assert codec.from_wire(json.loads(row["body"])).science() == expected.science(), f"job {row['id']}"
 
 
 def test_the_lab_hosts_are_separate_machines(lan):

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from wcore.config import job_from_config
-from wcore.job import N_FULL_STATES, Result
+from wcore.job import Result
 from wcore.kernel import agent_tables
 from wcore.train import run_job
 from wcore.wlearning import agent_state
-from wcore.world import Senses
+from wcore.world import N_FULL_STATES, Senses
 
 
 def small(steps=1500, test=1000, seed=7, world=None, training=None, **config):

@@ -5,9 +5,11 @@ import json
 import pytest
 
 from wcore.config import job_from_config
-from wcore.job import Agent, Job, JobError, Result, World, paper_collection
+from wcore.job import Agent, Job, Result, paper_collection
 from wcore.report import format_owner_map, format_summary, format_w_listing
 from wcore.train import owner_map, rates, run_job, trace_test
+from wcore.validate import JobError
+from wcore.world import World
 from wsweep.cli import main
 
 TINY = {"training": {"q_steps": 2000, "w_steps": 2000, "test_steps": 1500}, "seed": 4}

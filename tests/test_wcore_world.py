@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from wcore.job import Job, World, paper_collection
+from wcore.job import Job, paper_collection
 from wcore.kernel import world_tables
 from wcore.rng import Rng
 from wcore.wlearning import agent_state
@@ -17,6 +17,7 @@ from wcore.world import (
     SHOOK_OFF_PREDATOR,
     AntWorld,
     Senses,
+    World,
     direction,
     displacement,
 )

@@ -6,9 +6,10 @@ import zlib
 
 import pytest
 
+from wcore import codec
 from wcore.config import job_from_config
-from wcore.job import JobError, Result
 from wcore.train import run_job
+from wcore.validate import JobError
 
 
 def deflated(raw: bytes) -> str:
@@ -21,9 +22,9 @@ def result():
 
 
 def test_the_compact_form_round_trips_exactly_through_json(result):
-    wire = json.loads(json.dumps(result.to_wire()))
-    assert Result.from_wire(wire) == result
-    assert Result.from_wire(wire).to_dict() == result.to_dict()
+    wire = json.loads(json.dumps(codec.to_wire(result)))
+    assert codec.from_wire(wire) == result
+    assert codec.from_wire(wire).to_dict() == result.to_dict()
 
 
 @pytest.mark.parametrize(
@@ -44,9 +45,9 @@ def test_the_compact_form_round_trips_exactly_through_json(result):
     ],
 )
 def test_a_malformed_compact_result_is_rejected_naming_the_field(result, change, field):
-    wire = result.to_wire()
+    wire = codec.to_wire(result)
     wire["W"], wire["Q"] = list(wire["W"]), list(wire["Q"])
     change(wire)
     with pytest.raises(JobError) as err:
-        Result.check_wire(wire)
+        codec.check_wire(wire)
     assert str(err.value).startswith(field)

@@ -28,7 +28,8 @@ from typing import Any
 import yaml
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
-from wcore.job import PAPER_REWARD_NAMES, Job, JobError, _as_mapping, _check_number
+from wcore.job import PAPER_REWARD_NAMES, Job
+from wcore.validate import JobError, as_mapping, check_number
 
 #: The paper's best forager (paper 4.2), the default reward parameters.
 DEFAULT_REWARDS: dict[str, float] = dict(zip(PAPER_REWARD_NAMES, (0.7, 0.0, 0.1, 0.0, 0.5, 0.0)))
@@ -173,19 +174,19 @@ def job_from_config(data: Any, *, allowed_extra: set[str] = frozenset()) -> Job:
     """
     if data is None:
         data = {}
-    d = _as_mapping(data, "", JOB_KEYS | set(allowed_extra))
+    d = as_mapping(data, "", JOB_KEYS | set(allowed_extra))
     params = dict(DEFAULT_REWARDS)
-    params.update(_as_mapping(d.get("rewards", {}), "rewards", None))
+    params.update(as_mapping(d.get("rewards", {}), "rewards", None))
     for name, value in params.items():
-        _check_number(f"rewards.{name}", value)  # used or not: it is stored with the config
+        check_number(f"rewards.{name}", value)  # used or not: it is stored with the config
     agents_data = d.get("agents", PAPER_AGENTS)
     if not isinstance(agents_data, list):
         raise JobError("agents", f"must be a list of agents, got {agents_data!r}")
     agents = []
     for k, a in enumerate(agents_data):
         path = f"agents[{k}]"
-        a = dict(_as_mapping(a, path, {"name", "senses", "rewards", "else"}))
-        rewards = _as_mapping(a.get("rewards", {}), f"{path}.rewards", None)
+        a = dict(as_mapping(a, path, {"name", "senses", "rewards", "else"}))
+        rewards = as_mapping(a.get("rewards", {}), f"{path}.rewards", None)
         a["rewards"] = {e: _param(params, v, f"{path}.rewards.{e}") for e, v in rewards.items()}
         a["else"] = _param(params, a.get("else", 0.0), f"{path}.else")
         agents.append(a)

@@ -56,7 +56,8 @@ from typing import Any
 
 import numpy as np
 
-from wcore.job import MAX_SEED, PAPER_REWARD_NAMES, JobError, _as_mapping, _check_int, _check_number
+from wcore.job import MAX_SEED, PAPER_REWARD_NAMES
+from wcore.validate import JobError, as_mapping, check_int, check_number
 
 Genome = tuple[float, ...]
 
@@ -80,8 +81,8 @@ class Gene:
     def validate(self, path: str) -> None:
         if not isinstance(self.name, str) or not self.name.strip():
             raise JobError(path, f"gene name must be a non-empty string, got {self.name!r}")
-        _check_number(f"{path}[0]", self.lo)
-        _check_number(f"{path}[1]", self.hi)
+        check_number(f"{path}[0]", self.lo)
+        check_number(f"{path}[1]", self.hi)
         if self.lo > self.hi:
             raise JobError(path, f"needs lo <= hi, got [{self.lo!r}, {self.hi!r}]")
 
@@ -92,7 +93,7 @@ PAPER_GENES: tuple[Gene, ...] = tuple(Gene(name, 0.0, 2.0) for name in PAPER_REW
 
 def genes_from_dict(data: Any, path: str = "ga.genes") -> tuple[Gene, ...]:
     """Genes from a mapping ``{name: [lo, hi], ...}``, in the mapping's order."""
-    d = _as_mapping(data, path, None)
+    d = as_mapping(data, path, None)
     if not d:
         raise JobError(path, "needs at least one gene")
     genes = []
@@ -101,8 +102,8 @@ def genes_from_dict(data: Any, path: str = "ga.genes") -> tuple[Gene, ...]:
         if not isinstance(bounds, (list, tuple)) or len(bounds) != 2:
             raise JobError(gpath, f"must be [lo, hi], got {bounds!r}")
         lo, hi = bounds
-        _check_number(f"{gpath}[0]", lo)
-        _check_number(f"{gpath}[1]", hi)
+        check_number(f"{gpath}[0]", lo)
+        check_number(f"{gpath}[1]", hi)
         if lo > hi:
             raise JobError(gpath, f"needs lo <= hi, got [{lo!r}, {hi!r}]")
         genes.append(Gene(name, float(lo), float(hi)))
@@ -194,7 +195,7 @@ class GAConfig:
         if data is None:
             data = {}
         names = {f.name for f in dataclasses.fields(cls)}
-        d = dict(_as_mapping(data, path, names))
+        d = dict(as_mapping(data, path, names))
         if "genes" in d:
             d["genes"] = genes_from_dict(d["genes"], f"{path}.genes")
         values = {**_DEFAULT._values(), **d}
@@ -207,7 +208,7 @@ class GAConfig:
 
 def _validate_config(v: Mapping[str, Any], path: str) -> None:
     def check_prob(name: str, lo_open: bool = False) -> None:
-        _check_number(f"{path}.{name}", v[name])
+        check_number(f"{path}.{name}", v[name])
         if not (0 < v[name] <= 1 if lo_open else 0 <= v[name] <= 1):
             interval = "(0, 1]" if lo_open else "[0, 1]"
             raise JobError(f"{path}.{name}", f"must be in {interval}, got {v[name]!r}")
@@ -222,25 +223,25 @@ def _validate_config(v: Mapping[str, Any], path: str) -> None:
     names = [g.name for g in genes]
     if len(set(names)) != len(names):
         raise JobError(f"{path}.genes", f"names a gene twice: {names}")
-    _check_int(f"{path}.population", v["population"], 2, 10**6)
-    _check_int(f"{path}.generations", v["generations"], 1, 10**6)
+    check_int(f"{path}.population", v["population"], 2, 10**6)
+    check_int(f"{path}.generations", v["generations"], 1, 10**6)
     check_choice("selection", SELECTIONS)
-    _check_int(f"{path}.tournament_size", v["tournament_size"], 1, v["population"])
+    check_int(f"{path}.tournament_size", v["tournament_size"], 1, v["population"])
     check_prob("truncation_fraction", lo_open=True)
     check_choice("crossover", CROSSOVERS)
     check_prob("cx_prob")
     check_prob("swap_prob")
-    _check_number(f"{path}.blend_alpha", v["blend_alpha"])
+    check_number(f"{path}.blend_alpha", v["blend_alpha"])
     if v["blend_alpha"] < 0:
         raise JobError(f"{path}.blend_alpha", f"must be >= 0, got {v['blend_alpha']!r}")
     check_choice("mutation", MUTATIONS)
     check_prob("mut_prob")
-    _check_number(f"{path}.mut_sigma", v["mut_sigma"])
+    check_number(f"{path}.mut_sigma", v["mut_sigma"])
     if v["mut_sigma"] < 0:
         raise JobError(f"{path}.mut_sigma", f"must be >= 0, got {v['mut_sigma']!r}")
-    _check_int(f"{path}.elites", v["elites"], 0, v["population"] - 1)
-    _check_int(f"{path}.decimals", v["decimals"], 0, 12)
-    _check_int(f"{path}.seed", v["seed"], 0, MAX_SEED)
+    check_int(f"{path}.elites", v["elites"], 0, v["population"] - 1)
+    check_int(f"{path}.decimals", v["decimals"], 0, 12)
+    check_int(f"{path}.seed", v["seed"], 0, MAX_SEED)
 
 
 _DEFAULT = GAConfig()
@@ -251,8 +252,8 @@ def generation_rng(seed: int, generation: int) -> np.random.Generator:
 
     It depends on ``seed`` and ``generation`` alone, never on what was drawn before.
     """
-    _check_int("ga.seed", seed, 0, MAX_SEED)
-    _check_int("generation", generation, 0)
+    check_int("ga.seed", seed, 0, MAX_SEED)
+    check_int("generation", generation, 0)
     return np.random.default_rng([seed, generation])
 
 

@@ -34,17 +34,22 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from wcore.job import EVENTS, N_ACTIONS, N_FULL_STATES, SENSES, Job, World
+from wcore.job import Job
 from wcore.rng import below, initial_state, uniform
 from wcore.wlearning import Outcome, agent_reward
 from wcore.world import (
     ARRIVED_AT_NEST,
     DELIVERED_FOOD,
     ENCOUNTERED_PREDATOR,
+    EVENTS,
     MOVES,
+    N_ACTIONS,
+    N_FULL_STATES,
     NONE,
     PICKED_UP_FOOD,
+    SENSES,
     SHOOK_OFF_PREDATOR,
+    World,
     chebyshev,
     direction,
 )

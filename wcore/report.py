@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from wcore.job import N_FULL_STATES, SENSES, Job, JobError, Result
+from wcore.job import Job, Result
 from wcore.kernel import agent_tables
+from wcore.validate import JobError
+from wcore.world import N_FULL_STATES, SENSES
 
 #: How the paper's map prints the paper's agents.
 SYMBOLS = {"food": "o", "nest": "NEST", "predator": "pred"}

@@ -17,7 +17,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from wcore import kernel, wlearning
-from wcore.job import Job, JobError
+from wcore.job import Job
+from wcore.validate import JobError
 from wcore.wlearning import Outcome
 
 Engine = Callable[[Job], Outcome]

@@ -29,7 +29,8 @@ from typing import Any
 import numpy as np
 
 from wcore.config import JOB_KEYS, job_from_config, used_reward_params
-from wcore.job import MAX_SEED, Job, JobError, _as_mapping, _check_int
+from wcore.job import MAX_SEED, Job
+from wcore.validate import JobError, as_mapping, check_int
 
 SWEEP_KEYS = {"name", "kind", "seed", "replicates", "retries", "grid", "ga"}
 KINDS = ("grid", "ga")
@@ -102,7 +103,7 @@ def parse_sweep(data: Any, default_name: str = "sweep") -> SweepConfig:
     """Validate a sweep-config mapping; errors name the field and the value."""
     if data is None:
         raise JobError("", "the sweep config is empty")
-    d = _as_mapping(data, "", SWEEP_KEYS | JOB_KEYS)
+    d = as_mapping(data, "", SWEEP_KEYS | JOB_KEYS)
     kind = d.get("kind", "grid")
     if kind not in KINDS:
         raise JobError("kind", f"must be one of {', '.join(KINDS)}, got {kind!r}")
@@ -110,11 +111,11 @@ def parse_sweep(data: Any, default_name: str = "sweep") -> SweepConfig:
     if not isinstance(name, str) or not name.strip() or len(name) > 200:
         raise JobError("name", f"must be a non-empty string of at most 200 characters, got {name!r}")
     seed = d.get("seed", 0)
-    _check_int("seed", seed, 0, MAX_SEED)
+    check_int("seed", seed, 0, MAX_SEED)
     replicates = d.get("replicates", 1)
-    _check_int("replicates", replicates, 1, 10_000)
+    check_int("replicates", replicates, 1, 10_000)
     retries = d.get("retries", 2)
-    _check_int("retries", retries, 0, 100)
+    check_int("retries", retries, 0, 100)
     base = {key: value for key, value in d.items() if key in JOB_KEYS and key != "seed"}
     job_from_config(base)  # the base must itself be a valid job
     config = SweepConfig(name=name, kind=kind, seed=seed, replicates=replicates, retries=retries, base=base)
@@ -141,7 +142,7 @@ def parse_sweep(data: Any, default_name: str = "sweep") -> SweepConfig:
 def _parse_grid(grid: Any, base: dict[str, Any], replicates: int) -> tuple[tuple[str, tuple[Any, ...]], ...]:
     if grid is None:
         raise JobError("grid", "is required for kind: grid (a mapping of dotted path -> list of values)")
-    grid = _as_mapping(grid, "grid", None)
+    grid = as_mapping(grid, "grid", None)
     if not grid:
         raise JobError("grid", "is empty: name at least one path with a list of values")
     axes = []

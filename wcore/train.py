@@ -22,11 +22,12 @@ from dataclasses import dataclass
 import numpy as np
 
 import wcore
-from wcore.job import N_FULL_STATES, Job, JobError, Result
+from wcore.job import Job, Result
 from wcore.kernel import sense_tables
 from wcore.selection import engine_for
+from wcore.validate import JobError
 from wcore.wlearning import run as run_reference
-from wcore.world import NONE, AntWorld
+from wcore.world import N_FULL_STATES, NONE, AntWorld
 
 
 def run_job(job: Job, engine: str = "kernel") -> Result:

@@ -39,9 +39,18 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from wcore.job import N_ACTIONS, N_FULL_STATES, SENSES, Agent, Job
+from wcore.job import Agent, Job
 from wcore.rng import Rng
-from wcore.world import DELIVERED_FOOD, ENCOUNTERED_PREDATOR, EVENT_BIT, AntWorld, Senses
+from wcore.world import (
+    DELIVERED_FOOD,
+    ENCOUNTERED_PREDATOR,
+    EVENT_BIT,
+    N_ACTIONS,
+    N_FULL_STATES,
+    SENSES,
+    AntWorld,
+    Senses,
+)
 
 
 @dataclass

@@ -44,16 +44,76 @@ Runs (:meth:`AntWorld.begin_step`)
     :meth:`AntWorld.end_run` cuts the current run short so that the next step
     starts a fresh one (the test phase does this in runs mode).
 
-Events are bits of an ``int`` (bit k = ``wcore.job.EVENTS[k]``).
+Events are bits of an ``int`` (bit k = :data:`EVENTS` ``[k]``).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import NamedTuple
 
-from wcore.job import EVENTS, World
 from wcore.rng import Rng
+from wcore.validate import JobError, check_int
+
+#: The robot's senses, in the order of the full state ``x = (i, n, f, p)``,
+#: with the number of values each takes (SPEC 1, "Directions and senses").
+SENSES: dict[str, int] = {"i": 2, "n": 10, "f": 10, "p": 10}
+
+#: Size of the full state space: 2 x 10 x 10 x 10.
+N_FULL_STATES = 2000
+
+#: Actions 0..7 move N, NE, E, SE, S, SW, W, NW; 8 stays still.
+N_ACTIONS = 9
+
+#: The events a reward may name, in a fixed order (their bit in the kernel's mask).
+EVENTS: tuple[str, ...] = (
+    "picked_up_food",
+    "delivered_food",
+    "arrived_at_nest",
+    "shook_off_predator",
+    "encountered_predator",
+)
+
+
+
+@dataclass(frozen=True)
+class World:
+    """The Ant World (SPEC 1): a toroidal grid with a nest, food and predators."""
+
+    size: int = 15
+    """Side of the torus."""
+    food: int = 10
+    """Pieces of food (the paper's NOFOOD)."""
+    predators: int = 1
+    """Randomly moving predators (NOPREDATORS)."""
+    radius: int = 3
+    """Food and predators are visible within this Chebyshev distance."""
+    nest_radius: int | None = None
+    """None: the nest is always visible; N: visible within Chebyshev distance N."""
+    food_regrows: bool = True
+    """A picked piece is replaced at once by one at a random free cell."""
+    run_steps: int | None = None
+    """None: one continuous run; N: the world restarts every N steps (STEPSPERRUN)."""
+
+    def __post_init__(self) -> None:
+        check_int("world.size", self.size, 2, 255)
+        # Food may not cover the nest nor the robot's cell: at least two cells stay free.
+        check_int("world.food", self.food, 0, self.size * self.size - 2)
+        check_int("world.predators", self.predators, 0, 64)
+        check_int("world.radius", self.radius, 0, self.size // 2)
+        if self.nest_radius is not None:
+            check_int("world.nest_radius", self.nest_radius, 0, self.size // 2)
+        if not isinstance(self.food_regrows, bool):
+            raise JobError("world.food_regrows", f"must be true or false, got {self.food_regrows!r}")
+        if self.run_steps is not None:
+            check_int("world.run_steps", self.run_steps, 1)
+
+    @property
+    def nest(self) -> tuple[int, int]:
+        return (self.size // 2, self.size // 2)
+
+
 
 #: Move vector of each action 0..8 (8 = stay still).
 MOVES: tuple[tuple[int, int], ...] = ((0, -1), (1, -1), (1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, 0))

@@ -36,6 +36,7 @@ from typing import Any
 
 import zenoh
 
+from wcore import codec
 from wcore.job import Job, Result
 from wsweep import protocol as p
 
@@ -169,7 +170,7 @@ class Worker:
         started = time.perf_counter()
         try:
             result = self.run_job(Job.from_dict(held.spec))
-            outcome = {"lease": held.lease, "job_id": held.job_id, "result": result.to_wire()}
+            outcome = {"lease": held.lease, "job_id": held.job_id, "result": codec.to_wire(result)}
             self.stats.done += 1
         except Exception:
             error = traceback.format_exc()[-p.MAX_ERROR_TEXT:]

@@ -16,7 +16,7 @@ import sys
 import zenoh
 
 from coordinator.store import StoreError
-from wcore.job import JobError
+from wcore.validate import JobError
 from wsweep.client import ServiceError
 
 #: The subcommands, in the order ``wsweep --help`` lists them.

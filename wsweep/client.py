@@ -16,7 +16,7 @@ import zenoh
 from coordinator.report import sweep_report
 from coordinator.service import job_document, status_document
 from coordinator.store import Store
-from wcore.job import JobError
+from wcore.validate import JobError
 from wsweep import protocol as p
 from wsweep.zconf import ZenohOptions
 

@@ -8,7 +8,7 @@ from typing import Any
 
 from matplotlib.figure import Figure
 
-from wcore.job import JobError
+from wcore.validate import JobError
 from wsweep import plots
 from wsweep.args import add_service_source, service
 from wsweep.client import parse_sweep_ref

@@ -7,8 +7,8 @@ import sys
 from pathlib import Path
 
 import wcore
-from wcore.job import JobError
 from wcore.train import trace_test
+from wcore.validate import JobError
 from wsweep.args import add_service_source, service
 from wsweep.cmd_show import fetch_result, parse_result_ref
 from wsweep.movie import check_output, running_rates, write_movie

@@ -9,7 +9,7 @@ import sys
 from typing import Any
 
 from coordinator.report import RANKINGS, ranked
-from wcore.job import JobError
+from wcore.validate import JobError
 from wsweep.args import add_service_source, service
 from wsweep.client import parse_sweep_ref
 from wsweep.tables import format_results

@@ -17,7 +17,7 @@ import sys
 import threading
 
 from coordinator.service import Coordinator
-from wcore.job import JobError
+from wcore.validate import JobError
 from worker.pool import WorkerSettings, run_worker
 from wsweep.args import add_overrides, add_verbosity
 from wsweep.client import RemoteService, ServiceError, connect

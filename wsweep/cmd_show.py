@@ -10,9 +10,10 @@ import argparse
 import json
 from typing import Any
 
-from wcore.job import Agent, Job, JobError, Result
+from wcore.job import Agent, Job, Result
 from wcore.report import format_owner_map, format_summary, format_w_listing
 from wcore.sweep import point_name
+from wcore.validate import JobError
 from wsweep.args import add_service_source, service
 
 EXAMPLE = """examples:

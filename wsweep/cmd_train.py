@@ -6,9 +6,10 @@ import argparse
 import json
 
 from wcore.config import apply_overrides, job_from_config, load_yaml
-from wcore.job import PAPER_REWARD_NAMES, JobError
+from wcore.job import PAPER_REWARD_NAMES
 from wcore.report import format_owner_map, format_summary, format_w_listing
 from wcore.train import run_job
+from wcore.validate import JobError
 from wsweep.sweeps import read_config_text
 
 EXAMPLE = """example:

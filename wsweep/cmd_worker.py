@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from wcore.job import JobError
+from wcore.validate import JobError
 from worker.pool import WorkerSettings, run_pool
 from wsweep.args import add_verbosity, log_level
 from wsweep.zconf import add_zenoh_arguments, options_from_args

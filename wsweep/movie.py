@@ -26,8 +26,9 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 from PIL import Image
 
-from wcore.job import Job, JobError
+from wcore.job import Job
 from wcore.train import Frame, Trace
+from wcore.validate import JobError
 from wsweep.plots import agent_colours, collection_label, new_figure, units
 
 FOOD_COLOUR = "#ff9f1c"

@@ -8,8 +8,8 @@ from typing import Any
 
 from coordinator.service import parse_sweep_text
 from wcore.config import MAX_CONFIG_TEXT
-from wcore.job import JobError
 from wcore.sweep import SweepConfig
+from wcore.validate import JobError
 from wsweep.client import RemoteService
 from wsweep.progress import Progress
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import zenoh
 
-from wcore.job import JobError
+from wcore.validate import JobError
 
 
 @dataclass

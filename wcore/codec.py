@@ -1,0 +1,122 @@
+"""The compact form of a :class:`~wcore.job.Result`: how results travel and are stored.
+
+The same values as ``Result.to_dict()`` with the tables packed as base64 of
+little-endian arrays (owners int8 and visits int64, both deflated; W and Q
+float64, Q row-major): exact, 5-9 KB for the paper's jobs instead of 20 KB of
+JSON numbers, and far cheaper to encode, decode and check.
+:func:`check_wire` validates the compact form against its job without building
+a Result, so the coordinator can store what it received as it is.
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import zlib
+from typing import Any
+
+import numpy as np
+
+from wcore.job import Job, Result
+from wcore.validate import JobError, as_floats, as_list, as_mapping, check_int, check_name, check_number
+from wcore.world import N_ACTIONS, N_FULL_STATES
+
+SCALARS = ("F", "P", "fitness", "delivered", "encounters", "seconds", "steps_per_second", "code_version", "engine")
+FIELDS = frozenset({*SCALARS, "ownership", "owners", "visits", "W", "Q"})
+
+
+def to_wire(result: Result) -> dict[str, Any]:
+    d = {name: getattr(result, name) for name in SCALARS}
+    d["ownership"] = list(result.ownership)
+    d["owners"] = _pack(result.owners, "<i1", deflate=True)
+    d["visits"] = _pack(result.visits, "<i8", deflate=True)
+    d["W"] = [_pack(w, "<f8") for w in result.W]
+    d["Q"] = [_pack(q, "<f8") for q in result.Q]
+    return d
+
+
+def from_wire(data: Any) -> Result:
+    arrays = check_wire(data)
+    d = dict(data)
+    d["owners"] = arrays["owners"].tolist()
+    d["visits"] = arrays["visits"].tolist()
+    d["W"] = [w.tolist() for w in arrays["W"]]
+    d["Q"] = [q.reshape(-1, N_ACTIONS).tolist() for q in arrays["Q"]]
+    return Result.from_dict(d)
+
+
+def check_wire(data: Any, job: Job | None = None) -> dict[str, Any]:
+    """Validate a result in the compact form without building it; returns its decoded tables.
+
+    Every number must be finite and of the right kind; with ``job``, the
+    tables must fit it (one per agent, each of its agent's states x 9
+    actions, owners naming its agents).  Raises JobError naming the field.
+    """
+    d = as_mapping(data, "result", FIELDS, required=FIELDS)
+    for name in ("F", "P", "fitness", "seconds", "steps_per_second"):
+        check_number(f"result.{name}", d[name])
+    for name in ("delivered", "encounters"):
+        check_int(f"result.{name}", d[name], 0)
+    for name in ("code_version", "engine"):
+        check_name(f"result.{name}", d[name])
+    ownership = as_floats("result.ownership", d["ownership"])
+    n = len(job.agents) if job is not None else len(ownership)
+    if not 1 <= n <= 64:
+        raise JobError("result.ownership", f"must hold one share per agent (1 to 64), got {len(ownership)}")
+    for name in ("ownership", "W", "Q"):
+        if len(as_list(f"result.{name}", d[name])) != n:
+            raise JobError(f"result.{name}", f"has {len(d[name])} tables for a job of {n} agents")
+    owners = _unpack(d["owners"], "<i1", "result.owners", N_FULL_STATES, deflate=True)
+    visits = _unpack(d["visits"], "<i8", "result.visits", N_FULL_STATES, deflate=True)
+    if owners.min() < -1 or owners.max() >= n:
+        raise JobError("result.owners", f"names an agent outside -1 .. {n - 1}")
+    if visits.min() < 0:
+        raise JobError("result.visits", "holds a negative count")
+    W, Q = [], []
+    for i in range(n):
+        w = _unpack(d["W"][i], "<f8", f"result.W[{i}]")
+        q = _unpack(d["Q"][i], "<f8", f"result.Q[{i}]")
+        states = job.agents[i].n_states if job is not None else w.size
+        if w.size != states or w.size == 0:
+            name = job.agents[i].name if job is not None else str(i)
+            raise JobError(f"result.W[{i}]", f"has {w.size} values; agent {name!r} has {states} states")
+        if q.size != N_ACTIONS * states:
+            raise JobError(f"result.Q[{i}]", f"must be {states} states x {N_ACTIONS} actions")
+        for path, table in ((f"result.W[{i}]", w), (f"result.Q[{i}]", q)):
+            if not np.isfinite(table).all():
+                raise JobError(path, "must hold finite numbers only")
+        W.append(w)
+        Q.append(q)
+    return {"owners": owners, "visits": visits, "W": W, "Q": Q}
+
+
+def _pack(values: Any, dtype: str, deflate: bool = False) -> str:
+    raw = np.asarray(values, dtype=dtype).tobytes()
+    return base64.b64encode(zlib.compress(raw, 1) if deflate else raw).decode("ascii")
+
+
+def _unpack(text: Any, dtype: str, path: str, length: int | None = None, deflate: bool = False) -> np.ndarray:
+    """A packed table back as an array; JobError naming ``path`` if it is not one.
+
+    A deflated table must have a known ``length``: it is never inflated past it.
+    """
+    if not isinstance(text, str):
+        raise JobError(path, f"must be a base64 string, got {type(text).__name__}")
+    try:
+        raw = base64.b64decode(text, validate=True)
+    except (binascii.Error, ValueError):
+        raise JobError(path, "is not valid base64") from None
+    itemsize = np.dtype(dtype).itemsize
+    if deflate:
+        inflater = zlib.decompressobj()
+        try:
+            raw = inflater.decompress(raw, length * itemsize + 1)
+        except zlib.error:
+            raise JobError(path, "is not valid deflate data") from None
+        if not inflater.eof or inflater.unconsumed_tail:
+            raise JobError(path, f"inflates to more than {length} entries, or is cut short")
+    if len(raw) % itemsize:
+        raise JobError(path, f"holds {len(raw)} bytes, not a whole number of {itemsize}-byte values")
+    if length is not None and len(raw) != length * itemsize:
+        raise JobError(path, f"has {len(raw) // itemsize} entries, not {length}")
+    return np.frombuffer(raw, dtype=dtype)
