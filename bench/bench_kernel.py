@@ -23,7 +23,6 @@ import numpy as np
 
 from wcore import kernel
 from wcore.config import job_from_config
-from wcore.rng import initial_state
 from wcore.train import run_job
 
 FIRST_CALL = """
@@ -67,16 +66,11 @@ def compile_times() -> tuple[float, float]:
 
 def phase_rates(job, repeat: int) -> dict[str, float]:
     """Kernel steps/s of each phase alone (from fresh tables), on the given job's world."""
-    world, agents = kernel.world_tables(job), kernel.agent_tables(job)
-    n_w = sum(a.n_states for a in job.agents)
     t = job.training
     rates = {}
     for name, (q, w, test) in {"Q phase": (t.q_steps, 0, 0), "W phase": (0, t.w_steps, 0),
                                "test": (0, 0, job.test_steps)}.items():  # fmt: skip
-        def one(q=q, w=w, test=test):
-            kernel._run_job(initial_state(job.seed), world, agents, t.gamma, q, w, test,
-                            np.empty(n_w), np.zeros(9 * n_w), np.zeros(2000, dtype=np.int64))  # fmt: skip
-        rates[name] = (q + w + test) / best_of(repeat, one)
+        rates[name] = (q + w + test) / best_of(repeat, lambda q=q, w=w, test=test: kernel.run_loop(job, q, w, test))
     return rates
 
 
@@ -108,11 +102,8 @@ def main() -> None:
     for label, world in (("default world", {}), ("no food, no predators", {"food": 0, "predators": 0})):
         rates = phase_rates(job_from_config({"world": world}), args.repeat)
         print(f"  {label:22s}" + "  ".join(f"{k} {v / 1e6:5.2f} M/s ({1e9 / v:4.0f} ns)" for k, v in rates.items()))
-    world, agents = kernel.world_tables(job), kernel.agent_tables(job)
     t = job.training
-    loop = best_of(args.repeat, lambda: kernel._run_job(
-        initial_state(job.seed), world, agents, t.gamma, t.q_steps, t.w_steps, job.test_steps,
-        np.empty(40), np.zeros(360), np.zeros(2000, dtype=np.int64)))  # fmt: skip
+    loop = best_of(args.repeat, lambda: kernel.run_loop(job, t.q_steps, t.w_steps, job.test_steps))
     around = (seconds - loop) * 1e3
     print(f"  default job: compiled loop {loop * 1e3:.1f} ms, around it (tables, result) {around:.1f} ms")
 

@@ -10,14 +10,20 @@ representation differs:
   ``9 *`` range of ``Q``; ``state_map[i, x]`` is its state for the full state
   ``x`` (2000 entries); ``reward_table[i, events]`` its reward for each of the
   32 event masks (computed by :func:`wcore.wlearning.agent_reward`);
-- the world is scalars and small arrays; ``food_at[cell]`` is the slot of the
-  food on a cell or -1; an empty food slot has x = -1;
+- the robot is three scalars ``(rx, ry, carrying)``; the food and predators are
+  small arrays (:class:`Ground`): ``food_at[cell]`` is the slot of the food on a
+  cell or -1, ``food_pos[slot]`` where a slot's piece lies (``span**2`` when empty);
 - directions and Chebyshev distances are looked up in tables indexed by the raw
   difference of coordinates ``(tx - rx + size - 1, ty - ry + size - 1)``, and the
   nest direction in a table by robot cell;
 - ``max_b Q(s, b)`` and its argmax are cached per state and refreshed when an
   update changes them;
 - ``y`` of one step is ``x`` of the next unless the world was laid anew.
+
+The loop reads as SPEC's step: lay the world when a run starts (:func:`_lay_world`),
+sense (:func:`_sense`), choose (the random action, or :func:`_leader`), move the world
+(:func:`_step_world`, SPEC 1 steps 2-7), sense ``y``, learn (:func:`_update_q`, eq. 2;
+:func:`_update_w`, eq. 3) or score the test.
 
 Compiled with ``cache=True``: the first call in a fresh environment compiles
 (seconds), later processes load the machine code from numba's cache (next to this
@@ -42,13 +48,18 @@ from wcore.world import (
     DELIVERED_FOOD,
     ENCOUNTERED_PREDATOR,
     EVENTS,
+    F_STRIDE,
+    I_STRIDE,
     MOVES,
     N_ACTIONS,
     N_FULL_STATES,
+    N_STRIDE,
     NONE,
+    P_STRIDE,
     PICKED_UP_FOOD,
     SENSES,
     SHOOK_OFF_PREDATOR,
+    STRIDES,
     World,
     chebyshev,
     direction,
@@ -56,6 +67,10 @@ from wcore.world import (
 
 _MOVE_X = np.array([m[0] for m in MOVES], dtype=np.int64)
 _MOVE_Y = np.array([m[1] for m in MOVES], dtype=np.int64)
+#: Predators move by any of the nine moves, the robot's actions included.
+N_MOVES = len(MOVES)
+#: Values of the p sense (directions 0..8 and NONE).
+P_VALUES = SENSES["p"]
 
 
 class KernelWorld(NamedTuple):
@@ -67,6 +82,7 @@ class KernelWorld(NamedTuple):
     n_predators: int
     regrows: bool
     run_steps: int  # 0 = one continuous run
+    span: int  # 2 size - 1: the raw coordinate differences along one axis
     sight: np.ndarray  # int64[2 (2S-1)^2]: sight key of a raw coordinate difference (see _nearest)
     nest_sense: np.ndarray  # int64[S*S]: n sensed from each robot cell
 
@@ -102,7 +118,7 @@ def _world_tables(w: World) -> KernelWorld:
         far = w.nest_radius is not None and chebyshev(dx, dy) > w.nest_radius
         nest_sense[cell] = NONE if far else direction(dx, dy)
     return KernelWorld(
-        size, w.radius, w.food, w.predators, w.food_regrows, w.run_steps or 0, sight, nest_sense
+        size, w.radius, w.food, w.predators, w.food_regrows, w.run_steps or 0, span, sight, nest_sense
     )
 
 
@@ -134,7 +150,7 @@ def _sense_tables(senses: tuple[tuple[str, ...], ...]) -> tuple[np.ndarray, np.n
     sizes = [math.prod(SENSES[s] for s in agent) for agent in senses]
     w_offset = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
     x = np.arange(N_FULL_STATES)
-    digits = {"i": x // 1000, "n": x // 100 % 10, "f": x // 10 % 10, "p": x % 10}
+    digits = {sense: x // stride % SENSES[sense] for sense, stride in zip(SENSES, STRIDES, strict=True)}
     state_map = np.zeros((len(senses), N_FULL_STATES), dtype=np.int64)
     for i, agent in enumerate(senses):
         for sense in agent:  # mixed radix in listed order, as wlearning.agent_state
@@ -142,25 +158,79 @@ def _sense_tables(senses: tuple[tuple[str, ...], ...]) -> tuple[np.ndarray, np.n
     return w_offset, state_map
 
 
+class Learnt(NamedTuple):
+    """The agents' tables, flat (see the module docstring), with their update counts."""
+
+    Q: np.ndarray  # float64[9 n_w]: Q[row * N_ACTIONS + a]
+    n_Q: np.ndarray  # int64[9 n_w]: updates of each Q entry
+    Q_max: np.ndarray  # float64[n_w]: max_b Q[row, b]
+    Q_arg: np.ndarray  # int64[n_w]: its argmax, ties to the lowest action
+    W: np.ndarray  # float64[n_w]
+    n_W: np.ndarray  # int64[n_w]: updates of each W entry
+
+
+class Ground(NamedTuple):
+    """What lies on the torus besides the robot (a run lays it anew)."""
+
+    food_pos: np.ndarray  # int64[n_food]: x * span + y of each slot's piece; span**2 when the slot is empty
+    food_at: np.ndarray  # int64[size * size]: slot of the piece on each cell, -1
+    pred_x: np.ndarray  # int64[n_predators]
+    pred_y: np.ndarray  # int64[n_predators]
+    pred_pos: np.ndarray  # int64[n_predators]: x * span + y
+
+
 def run(job: Job) -> Outcome:
     """Train and test the job's collection with the compiled loop."""
-    world, agents = world_tables(job), agent_tables(job)
-    n_w = sum(a.n_states for a in job.agents)
-    W = np.empty(n_w)
-    Q = np.zeros(n_w * N_ACTIONS)
-    visits = np.zeros(N_FULL_STATES, dtype=np.int64)
     t = job.training
-    delivered, encounters = _run_job(
-        initial_state(job.seed), world, agents, t.gamma, t.q_steps, t.w_steps, job.test_steps, W, Q, visits
-    )
-    bounds = [*map(int, agents.w_offset), n_w]
+    delivered, encounters, learnt, visits = run_loop(job, t.q_steps, t.w_steps, job.test_steps)
+    bounds = [*map(int, agent_tables(job).w_offset), learnt.W.size]
     spans = list(zip(bounds[:-1], bounds[1:], strict=True))
-    W_tables = [W[lo:hi].tolist() for lo, hi in spans]
-    Q_tables = [Q[N_ACTIONS * lo : N_ACTIONS * hi].reshape(-1, N_ACTIONS).tolist() for lo, hi in spans]
+    W_tables = [learnt.W[lo:hi].tolist() for lo, hi in spans]
+    Q_tables = [learnt.Q[N_ACTIONS * lo : N_ACTIONS * hi].reshape(-1, N_ACTIONS).tolist() for lo, hi in spans]
     return Outcome(int(delivered), int(encounters), visits.tolist(), W_tables, Q_tables)
 
 
-# --- the compiled loop -----------------------------------------------------------------
+def run_loop(job: Job, q_steps: int, w_steps: int, test_steps: int) -> tuple[int, int, Learnt, np.ndarray]:
+    """The compiled loop on fresh tables with the given phase lengths: (delivered, encounters, tables, visits)."""
+    world, agents = world_tables(job), agent_tables(job)
+    n_w = sum(a.n_states for a in job.agents)
+    n_q = n_w * N_ACTIONS
+    learnt = Learnt(
+        np.zeros(n_q), np.zeros(n_q, np.int64), np.zeros(n_w), np.zeros(n_w, np.int64), np.empty(n_w),
+        np.zeros(n_w, np.int64),
+    )  # fmt: skip
+    n_cells = world.size * world.size
+    ground = Ground(
+        np.zeros(world.n_food, np.int64), np.zeros(n_cells, np.int64), np.zeros(world.n_predators, np.int64),
+        np.zeros(world.n_predators, np.int64), np.zeros(world.n_predators, np.int64),
+    )  # fmt: skip
+    visits = np.zeros(N_FULL_STATES, dtype=np.int64)
+    seed = initial_state(job.seed)
+    delivered, encounters = _run_job(
+        seed, world, agents, job.training.gamma, q_steps, w_steps, test_steps, learnt, ground, visits,
+        np.zeros(agents.n_agents, np.int64), np.zeros(agents.n_agents, np.int64)
+    )
+    return delivered, encounters, learnt, visits
+
+
+# --- the compiled pieces -------------------------------------------------------------
+# ``inline="always"``: numba splices each piece into the loop, which then compiles as one
+# function.  The loop allocates nothing (its scratch arrays are passed in), so it is
+# compiled without numba's reference counting (``_nrt=False``): with it, every array
+# handed to a piece costs two atomic counter updates a step, which made the pieces 3-4x
+# slower than the loop written out in one piece; without it they run at the same speed.
+
+
+@numba.njit(cache=True, inline="always")
+def _full_state(carrying, n, f, p):
+    """The full state index ``i*1000 + n*100 + f*10 + p``."""
+    return carrying * I_STRIDE + n * N_STRIDE + f * F_STRIDE + p * P_STRIDE
+
+
+@numba.njit(cache=True, inline="always")
+def _p_of(x):
+    """The predator sense ``p`` of full state ``x``."""
+    return x // P_STRIDE % P_VALUES
 
 
 @numba.njit(cache=True, inline="always")
@@ -183,8 +253,30 @@ def _place_food(rng, slot, robot_cell, world, food_pos, food_at):
         cell = below(rng, size * size)
         if cell != nest_cell and cell != robot_cell and food_at[cell] < 0:
             food_at[cell] = slot
-            food_pos[slot] = (cell % size) * (2 * size - 1) + cell // size
+            food_pos[slot] = (cell % size) * world.span + cell // size
             return
+
+
+@numba.njit(cache=True, inline="always")
+def _put_predator(pred_x, pred_y, pred_pos, j, x, y, span):
+    pred_x[j] = x
+    pred_y[j] = y
+    pred_pos[j] = x * span + y
+
+
+@numba.njit(cache=True, inline="always")
+def _lay_world(rng, world, food_pos, food_at, pred_x, pred_y, pred_pos):
+    """A run starts: every food slot, then every predator placed; returns the robot (x, y, carrying)."""
+    size = world.size
+    rx = ry = size // 2  # at the nest, not carrying
+    food_at[:] = -1
+    food_pos[:] = world.span * world.span
+    for slot in range(world.n_food):
+        _place_food(rng, slot, ry * size + rx, world, food_pos, food_at)
+    for j in range(world.n_predators):
+        cell = below(rng, size * size)
+        _put_predator(pred_x, pred_y, pred_pos, j, cell % size, cell // size, world.span)
+    return rx, ry, 0
 
 
 @numba.njit(cache=True, inline="always")
@@ -205,168 +297,167 @@ def _nearest(base, pos, count, world):
 
 
 @numba.njit(cache=True, inline="always")
-def _refresh_max(Q, Qmax, Qarg, row):
-    """Recompute the cached max and argmax (ties: lowest action) of Q's row."""
-    base = row * 9
-    m = Q[base]
-    arg = 0
-    for b in range(1, 9):
-        if Q[base + b] > m:
-            m = Q[base + b]
-            arg = b
-    Qmax[row] = m
-    Qarg[row] = arg
+def _sense(world, food_pos, pred_pos, rx, ry, carrying):
+    """The full state ``x = (i, n, f, p)`` of the robot at ``(rx, ry)``, as its index."""
+    size = world.size
+    base = (size - 1 - rx) * world.span + (size - 1 - ry)
+    n = world.nest_sense[ry * size + rx]
+    f = _nearest(base, food_pos, world.n_food, world)
+    p = _nearest(base, pred_pos, world.n_predators, world)
+    return _full_state(carrying, n, f, p)
 
 
 @numba.njit(cache=True, inline="always")
-def _set_q(Q, Qmax, Qarg, row, a, value):
-    """Q[row, a] := value, keeping the cached max and argmax of the row right."""
-    Q[row * 9 + a] = value
-    if value > Qmax[row]:
-        Qmax[row] = value
-        Qarg[row] = a
-    elif a == Qarg[row]:
-        _refresh_max(Q, Qmax, Qarg, row)
-    elif value == Qmax[row] and a < Qarg[row]:
-        Qarg[row] = a
-
-
-@numba.njit(cache=True, nogil=True)  # nogil: a worker's courier thread talks while a job runs
-def _run_job(rng, world, agents, gamma, q_steps, w_steps, test_steps, W, Q, visits):
-    """The whole job; fills W, Q, visits; returns (delivered, encounters) of the test."""
+def _step_world(rng, world, food_pos, food_at, pred_x, pred_y, pred_pos, rx, ry, carrying, a):
+    """SPEC 1 steps 2-7 for action ``a``; returns the robot (x, y, carrying) and the events mask."""
     size = world.size
-    span = 2 * size - 1
-    empty = span * span
-    nest_x = size // 2
-    nest_y = size // 2
-    n_food = world.n_food
-    n_pred = world.n_predators
-    n_agents = agents.n_agents
-    w_offset = agents.w_offset
-    state_map = agents.state_map
-    reward_table = agents.reward_table
+    nest_x = nest_y = size // 2
+    events = 0
+    was_at_nest = rx == nest_x and ry == nest_y
+    # 2. the robot moves (8 = stays)
+    rx = _step_coord(rx, _MOVE_X[a], size)
+    ry = _step_coord(ry, _MOVE_Y[a], size)
+    cell = ry * size + rx
+    # 3. not carrying and on food: pick it up; the slot regrows or stays empty
+    if carrying == 0 and food_at[cell] >= 0:
+        slot = food_at[cell]
+        food_at[cell] = -1
+        food_pos[slot] = world.span * world.span
+        carrying = 1
+        events |= PICKED_UP_FOOD
+        if world.regrows:
+            _place_food(rng, slot, cell, world, food_pos, food_at)
+    # 4. carrying and on the nest: drop the food
+    at_nest = rx == nest_x and ry == nest_y
+    if carrying == 1 and at_nest:
+        carrying = 0
+        events |= DELIVERED_FOOD
+    # 5. on the nest now and not before the move
+    if at_nest and not was_at_nest:
+        events |= ARRIVED_AT_NEST
+    # 6.-7. every predator moves by one of the 9 moves, uniformly; one on the robot's cell
+    met = False
+    for j in range(world.n_predators):
+        move = below(rng, N_MOVES)
+        px = _step_coord(pred_x[j], _MOVE_X[move], size)
+        py = _step_coord(pred_y[j], _MOVE_Y[move], size)
+        _put_predator(pred_x, pred_y, pred_pos, j, px, py, world.span)
+        met |= px == rx and py == ry
+    if met:
+        events |= ENCOUNTERED_PREDATOR
+    return rx, ry, carrying, events
 
-    # tables: W uniform in [-0.001, 0), agent by agent, state by state; Q zero
+
+@numba.njit(cache=True, inline="always")
+def _refresh_max(Q, Q_max, Q_arg, row):
+    """Recompute the cached max and argmax (ties: lowest action) of Q's row."""
+    base = row * N_ACTIONS
+    m = Q[base]
+    arg = 0
+    for b in range(1, N_ACTIONS):
+        if Q[base + b] > m:
+            m = Q[base + b]
+            arg = b
+    Q_max[row] = m
+    Q_arg[row] = arg
+
+
+@numba.njit(cache=True, inline="always")
+def _set_q(Q, Q_max, Q_arg, row, a, value):
+    """Q[row, a] := value, keeping the cached max and argmax of the row right."""
+    Q[row * N_ACTIONS + a] = value
+    if value > Q_max[row]:
+        Q_max[row] = value
+        Q_arg[row] = a
+    elif a == Q_arg[row]:
+        _refresh_max(Q, Q_max, Q_arg, row)
+    elif value == Q_max[row] and a < Q_arg[row]:
+        Q_arg[row] = a
+
+
+@numba.njit(cache=True, inline="always")
+def _update_q(Q, n_Q, Q_max, Q_arg, row, a, target):
+    """Eq. 2: ``Q(x, a) := (1 - alpha) Q(x, a) + alpha target``, ``alpha = 1 / n_Q(x, a)``."""
+    j = row * N_ACTIONS + a
+    n_Q[j] += 1
+    alpha = 1.0 / n_Q[j]
+    _set_q(Q, Q_max, Q_arg, row, a, (1.0 - alpha) * Q[j] + alpha * target)
+
+
+@numba.njit(cache=True, inline="always")
+def _update_w(W, n_W, row, q_suggested, target):
+    """Eq. 3: ``W(x) := (1 - alpha) W(x) + alpha (Q(x, a_i) - target)``, ``alpha = 1 / n_W(x)``."""
+    n_W[row] += 1
+    alpha = 1.0 / n_W[row]
+    W[row] = (1.0 - alpha) * W[row] + alpha * (q_suggested - target)
+
+
+@numba.njit(cache=True, inline="always")
+def _leader(W, rows):
+    """``k = argmax_i W_i(s_i)``, ties to the lowest agent."""
+    k = 0
+    for i in range(1, rows.size):
+        if W[rows[i]] > W[rows[k]]:
+            k = i
+    return k
+
+
+@numba.njit(cache=True, nogil=True, _nrt=False)  # nogil: a worker's courier thread talks while a job runs
+def _run_job(rng, world, agents, gamma, q_steps, w_steps, test_steps, learnt, ground, visits, rows, suggested):
+    """The whole job; fills the tables and visits; returns (delivered, encounters) of the test.
+
+    ``rows`` and ``suggested`` are scratch (one entry per agent): each agent's
+    Q/W row for ``x`` and its suggestion ``a_i``.
+    """
+    Q, n_Q, Q_max, Q_arg, W, n_W = learnt
+    food_pos, food_at, pred_x, pred_y, pred_pos = ground
+    w_offset, state_map, reward_table = agents.w_offset, agents.state_map, agents.reward_table
+    # W uniform in [-0.001, 0), agent by agent, state by state, before the world is first laid
     for j in range(W.size):
         W[j] = -0.001 * (1.0 - uniform(rng))
-    n_q = np.zeros(Q.size, dtype=np.int64)
-    n_w = np.zeros(W.size, dtype=np.int64)
-    Qmax = np.zeros(W.size)
-    Qarg = np.zeros(W.size, dtype=np.int64)
-
-    food_pos = np.full(n_food, empty, dtype=np.int64)
-    food_at = np.full(size * size, -1, dtype=np.int64)
-    pred_x = np.zeros(n_pred, dtype=np.int64)
-    pred_y = np.zeros(n_pred, dtype=np.int64)
-    pred_pos = np.zeros(n_pred, dtype=np.int64)
-    rx = nest_x
-    ry = nest_y
-    carrying = 0
-
-    rows = np.zeros(n_agents, dtype=np.int64)  # each agent's Q/W row for x
-    suggested = np.zeros(n_agents, dtype=np.int64)
     run_step = -1  # steps taken in the current run; -1 = no run yet
-    x = 0
-    delivered = 0
-    encounters = 0
+    rx = ry = carrying = x = 0
+    delivered = encounters = 0
     training = q_steps + w_steps
     for t in range(training + test_steps):
         if t == training and world.run_steps > 0:
             run_step = -1  # the test phase starts a fresh run
-        # --- a run starts: lay the world anew ---
         if run_step < 0 or run_step == world.run_steps:
-            rx = nest_x
-            ry = nest_y
-            carrying = 0
-            food_at[:] = -1
-            food_pos[:] = empty
-            for slot in range(n_food):
-                _place_food(rng, slot, ry * size + rx, world, food_pos, food_at)
-            for j in range(n_pred):
-                cell = below(rng, size * size)
-                pred_x[j] = cell % size
-                pred_y[j] = cell // size
-                pred_pos[j] = pred_x[j] * span + pred_y[j]
+            rx, ry, carrying = _lay_world(rng, world, food_pos, food_at, pred_x, pred_y, pred_pos)
+            x = _sense(world, food_pos, pred_pos, rx, ry, carrying)
             run_step = 0
-            base = (size - 1 - rx) * span + (size - 1 - ry)
-            x = (
-                world.nest_sense[ry * size + rx] * 100
-                + _nearest(base, food_pos, n_food, world) * 10
-                + _nearest(base, pred_pos, n_pred, world)
-            )
         run_step += 1
 
-        # --- 1. sense x (kept from the last step), choose the action ---
+        # 1. x (the last step's y unless the world was laid), the executed action
         if t < training:
             visits[x] += 1
-        for i in range(n_agents):
+        for i in range(agents.n_agents):
             rows[i] = w_offset[i] + state_map[i, x]
         if t < q_steps:
-            a = below(rng, 9)
+            a = below(rng, N_ACTIONS)
             k = -1
         else:
-            k = 0
-            for i in range(1, n_agents):
-                if W[rows[i]] > W[rows[k]]:
-                    k = i
-            if t < training:
-                for i in range(n_agents):
-                    suggested[i] = Qarg[rows[i]]
-            a = Qarg[rows[k]]
+            k = _leader(W, rows)
+            for i in range(agents.n_agents):
+                suggested[i] = Q_arg[rows[i]]
+            a = suggested[k]
 
-        # --- 2.-7. the world moves ---
-        events = 0
-        was_at_nest = rx == nest_x and ry == nest_y
-        rx = _step_coord(rx, _MOVE_X[a], size)
-        ry = _step_coord(ry, _MOVE_Y[a], size)
-        cell = ry * size + rx
-        if carrying == 0 and food_at[cell] >= 0:
-            slot = food_at[cell]
-            food_at[cell] = -1
-            food_pos[slot] = empty
-            carrying = 1
-            events |= PICKED_UP_FOOD
-            if world.regrows:
-                _place_food(rng, slot, cell, world, food_pos, food_at)
-        at_nest = rx == nest_x and ry == nest_y
-        if carrying == 1 and at_nest:
-            carrying = 0
-            events |= DELIVERED_FOOD
-        if at_nest and not was_at_nest:
-            events |= ARRIVED_AT_NEST
-        met = False
-        for j in range(n_pred):
-            move = below(rng, 9)
-            pred_x[j] = _step_coord(pred_x[j], _MOVE_X[move], size)
-            pred_y[j] = _step_coord(pred_y[j], _MOVE_Y[move], size)
-            pred_pos[j] = pred_x[j] * span + pred_y[j]
-            met |= pred_x[j] == rx and pred_y[j] == ry
-        if met:
-            events |= ENCOUNTERED_PREDATOR
-
-        # --- 8. sense y ---
-        base = (size - 1 - rx) * span + (size - 1 - ry)
-        p = _nearest(base, pred_pos, n_pred, world)
-        y = carrying * 1000 + world.nest_sense[cell] * 100 + _nearest(base, food_pos, n_food, world) * 10 + p
-        if x % 10 != NONE and p == NONE:
+        # 2.-7. the world moves; 8. y, and whether the predator went out of sight
+        rx, ry, carrying, events = _step_world(rng, world, food_pos, food_at, pred_x, pred_y, pred_pos, rx, ry,
+                                               carrying, a)  # fmt: skip
+        y = _sense(world, food_pos, pred_pos, rx, ry, carrying)
+        if _p_of(x) != NONE and _p_of(y) == NONE:
             events |= SHOOK_OFF_PREDATOR
 
-        # --- 9. learn (Q phase: eq. 2; W phase: eq. 2 and, for i != k, eq. 3) or count ---
+        # 9. learn: every agent's eq. 2 for a; when k led, eq. 3 for i != k (its target read after eq. 2)
         if t < training:
-            for i in range(n_agents):
-                row = rows[i]
-                row_y = w_offset[i] + state_map[i, y]
-                r = reward_table[i, events]
-                j = row * 9 + a
-                n_q[j] += 1
-                alpha = 1.0 / n_q[j]
-                _set_q(Q, Qmax, Qarg, row, a, (1.0 - alpha) * Q[j] + alpha * (r + gamma * Qmax[row_y]))
+            for i in range(agents.n_agents):
+                row, row_y, r = rows[i], w_offset[i] + state_map[i, y], reward_table[i, events]
+                _update_q(Q, n_Q, Q_max, Q_arg, row, a, r + gamma * Q_max[row_y])
                 if k >= 0 and i != k:
-                    n_w[row] += 1
-                    alpha = 1.0 / n_w[row]
-                    W[row] = (1.0 - alpha) * W[row] + alpha * (Q[row * 9 + suggested[i]] - (r + gamma * Qmax[row_y]))
+                    _update_w(W, n_W, row, Q[row * N_ACTIONS + suggested[i]], r + gamma * Q_max[row_y])
         else:
             delivered += (events & DELIVERED_FOOD) != 0
-            encounters += met
+            encounters += (events & ENCOUNTERED_PREDATOR) != 0
         x = y
     return delivered, encounters

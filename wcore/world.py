@@ -63,6 +63,10 @@ SENSES: dict[str, int] = {"i": 2, "n": 10, "f": 10, "p": 10}
 #: Size of the full state space: 2 x 10 x 10 x 10.
 N_FULL_STATES = 2000
 
+#: Place values of the senses in the full state index ``x = i*1000 + n*100 + f*10 + p``.
+I_STRIDE, N_STRIDE, F_STRIDE, P_STRIDE = 1000, 100, 10, 1
+STRIDES = (I_STRIDE, N_STRIDE, F_STRIDE, P_STRIDE)
+
 #: Actions 0..7 move N, NE, E, SE, S, SW, W, NW; 8 stays still.
 N_ACTIONS = 9
 
@@ -74,7 +78,6 @@ EVENTS: tuple[str, ...] = (
     "shook_off_predator",
     "encountered_predator",
 )
-
 
 
 @dataclass(frozen=True)
@@ -114,8 +117,7 @@ class World:
         return (self.size // 2, self.size // 2)
 
 
-
-#: Move vector of each action 0..8 (8 = stay still).
+#: Move vector of each action 0..8 (8 = stay still); predators move by the same nine.
 MOVES: tuple[tuple[int, int], ...] = ((0, -1), (1, -1), (1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, 0))
 
 #: Direction code of the robot's own cell.
@@ -143,11 +145,11 @@ class Senses(NamedTuple):
     @property
     def index(self) -> int:
         """``i*1000 + n*100 + f*10 + p``, in ``[0, 2000)``."""
-        return self.i * 1000 + self.n * 100 + self.f * 10 + self.p
+        return self.i * I_STRIDE + self.n * N_STRIDE + self.f * F_STRIDE + self.p * P_STRIDE
 
     @classmethod
     def from_index(cls, index: int) -> Senses:
-        return cls(index // 1000, index // 100 % 10, index // 10 % 10, index % 10)
+        return cls(*(index // stride % SENSES[s] for s, stride in zip(SENSES, STRIDES)))
 
 
 def displacement(frm: tuple[int, int], to: tuple[int, int], size: int) -> tuple[int, int]:
