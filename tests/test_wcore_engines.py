@@ -100,7 +100,7 @@ GOLDEN = {
     "delivered": 49,
     "encounters": 1,
     "W[0][0]": 0.1349259550872076,
-    "sha256": "4623e51c77d6053bc43ee5a9a3ec5301dd2cdad7d8d3975e9a1c144af9ee1be8",
+    "sha256": "0217c751785c1a8159667c21e2df1e3f21d062f64c41c3ca9ad7c025d9bea8a7",  # + compromise 0, tables {}
 }
 
 

@@ -2,8 +2,11 @@
 
 The same values as ``Result.to_dict()`` with the tables packed as base64 of
 little-endian arrays (owners int8 and visits int64, both deflated; W and Q
-float64, Q row-major): exact, 5-9 KB for the paper's jobs instead of 20 KB of
-JSON numbers, and far cheaper to encode, decode and check.
+float64, Q row-major; a method's own ``tables`` float64 row-major, deflated: a
+state never met leaves zeros): exact, 5-9 KB for the paper's jobs instead of
+20 KB of JSON numbers, and far cheaper to encode, decode and check.
+``compromise`` and ``tables`` may be missing (results stored before the
+thesis's methods): they read as 0 and none.
 :func:`check_wire` validates the compact form against its job without building
 a Result, so the coordinator can store what it received as it is.
 """
@@ -17,12 +20,14 @@ from typing import Any
 
 import numpy as np
 
-from wcore.job import Job, Result
+from wcore.job import ACTION_METHODS, COMPROMISE, METHOD_TABLES, TABLE_NAMES, Job, Result, table_shape
 from wcore.validate import JobError, as_floats, as_list, as_mapping, check_int, check_name, check_number
 from wcore.world import N_ACTIONS, N_FULL_STATES
 
-SCALARS = ("F", "P", "fitness", "delivered", "encounters", "seconds", "steps_per_second", "code_version", "engine")
-FIELDS = frozenset({*SCALARS, "ownership", "owners", "visits", "W", "Q"})
+SCALARS = ("F", "P", "fitness", "delivered", "encounters", "seconds", "steps_per_second", "code_version", "engine",
+           "compromise")  # fmt: skip
+FIELDS = frozenset({*SCALARS, "ownership", "owners", "visits", "W", "Q", "tables"})
+OPTIONAL = frozenset({"compromise", "tables"})
 
 
 def to_wire(result: Result) -> dict[str, Any]:
@@ -32,6 +37,7 @@ def to_wire(result: Result) -> dict[str, Any]:
     d["visits"] = _pack(result.visits, "<i8", deflate=True)
     d["W"] = [_pack(w, "<f8") for w in result.W]
     d["Q"] = [_pack(q, "<f8") for q in result.Q]
+    d["tables"] = {name: _pack(table, "<f8", deflate=True) for name, table in result.tables}
     return d
 
 
@@ -42,6 +48,7 @@ def from_wire(data: Any) -> Result:
     d["visits"] = arrays["visits"].tolist()
     d["W"] = [w.tolist() for w in arrays["W"]]
     d["Q"] = [q.reshape(-1, N_ACTIONS).tolist() for q in arrays["Q"]]
+    d["tables"] = {name: table.tolist() for name, table in arrays["tables"].items()}
     return Result.from_dict(d)
 
 
@@ -50,11 +57,14 @@ def check_wire(data: Any, job: Job | None = None) -> dict[str, Any]:
 
     Every number must be finite and of the right kind; with ``job``, the
     tables must fit it (one per agent, each of its agent's states x 9
-    actions, owners naming its agents).  Raises JobError naming the field.
+    actions, owners naming its agents or, for a method choosing actions, a
+    compromise; exactly its method's own tables, each of its shape).  Raises
+    JobError naming the field.
     """
-    d = as_mapping(data, "result", FIELDS, required=FIELDS)
+    d = as_mapping(data, "result", FIELDS, required=FIELDS - OPTIONAL)
     for name in ("F", "P", "fitness", "seconds", "steps_per_second"):
         check_number(f"result.{name}", d[name])
+    check_number("result.compromise", d.get("compromise", 0.0))
     for name in ("delivered", "encounters"):
         check_int(f"result.{name}", d[name], 0)
     for name in ("code_version", "engine"):
@@ -68,8 +78,9 @@ def check_wire(data: Any, job: Job | None = None) -> dict[str, Any]:
             raise JobError(f"result.{name}", f"has {len(d[name])} tables for a job of {n} agents")
     owners = _unpack(d["owners"], "<i1", "result.owners", N_FULL_STATES, deflate=True)
     visits = _unpack(d["visits"], "<i8", "result.visits", N_FULL_STATES, deflate=True)
-    if owners.min() < -1 or owners.max() >= n:
-        raise JobError("result.owners", f"names an agent outside -1 .. {n - 1}")
+    lowest = COMPROMISE if job is None or job.training.method in ACTION_METHODS else -1
+    if owners.min() < lowest or owners.max() >= n:
+        raise JobError("result.owners", f"names an agent outside {lowest} .. {n - 1}")
     if visits.min() < 0:
         raise JobError("result.visits", "holds a negative count")
     W, Q = [], []
@@ -87,7 +98,21 @@ def check_wire(data: Any, job: Job | None = None) -> dict[str, Any]:
                 raise JobError(path, "must hold finite numbers only")
         W.append(w)
         Q.append(q)
-    return {"owners": owners, "visits": visits, "W": W, "Q": Q}
+    return {"owners": owners, "visits": visits, "W": W, "Q": Q, "tables": _check_tables(d.get("tables", {}), n, job)}
+
+
+def _check_tables(packed: Any, n: int, job: Job | None) -> dict[str, np.ndarray]:
+    """A method's own tables, decoded: each a finite [rows, columns] array of its shape."""
+    names = set(METHOD_TABLES.get(job.training.method, ())) if job is not None else None
+    as_mapping(packed, "result.tables", names if names is not None else set(TABLE_NAMES), required=names or set())
+    tables = {}
+    for name, text in packed.items():
+        rows, columns = table_shape(name, n)
+        table = _unpack(text, "<f8", f"result.tables.{name}", rows * columns, deflate=True)
+        if not np.isfinite(table).all():
+            raise JobError(f"result.tables.{name}", "must hold finite numbers only")
+        tables[name] = table.reshape(rows, columns)
+    return tables
 
 
 def _pack(values: Any, dtype: str, deflate: bool = False) -> str:

@@ -33,11 +33,48 @@ from wcore.validate import (
     check_number,
     from_fields,
 )
-from wcore.world import EVENTS, SENSES, World
+from wcore.world import EVENTS, N_ACTIONS, N_FULL_STATES, SENSES, World
 
-#: The action-selection methods a job may name.  W-learning is the paper's;
-#: the others of Humphrys' thesis plug in here (see ``wcore.selection``).
-METHODS: tuple[str, ...] = ("w-learning",)
+#: The action-selection methods a job may name (METHODS.md section 1; their rules are
+#: :mod:`wcore.selection`).  W-learning is the paper's; the others are Humphrys' thesis's.
+METHODS: tuple[str, ...] = (
+    "w-learning",
+    "w-learning-full",
+    "w-equals-q",
+    "negotiated-w-learning",
+    "min-worst-unhappiness",
+    "collective",
+    "collective-w-learning",
+    "hierarchical-q",
+    "monolithic-q",
+)
+
+#: The methods that choose an action rather than an agent: a state whose chosen action
+#: no agent suggested is owned by :data:`COMPROMISE`.
+ACTION_METHODS: frozenset[str] = frozenset({"min-worst-unhappiness", "collective", "monolithic-q"})
+
+#: The owner of a state whose chosen action no agent suggested (printed ``*``).
+COMPROMISE = -2
+
+#: Each method's own learnt tables (``Result.tables``) by name.
+METHOD_TABLES: dict[str, tuple[str, ...]] = {
+    "w-learning-full": ("W_full",),
+    "hierarchical-q": ("Q_switch",),
+    "monolithic-q": ("Q_mono",),
+}
+
+
+def table_shape(name: str, n_agents: int) -> tuple[int, int]:
+    """(rows, columns) of a method's table: ``W_full[agent][x]``, ``Q_switch[x][agent]``, ``Q_mono[x][action]``."""
+    return {
+        "W_full": (n_agents, N_FULL_STATES),
+        "Q_switch": (N_FULL_STATES, n_agents),
+        "Q_mono": (N_FULL_STATES, N_ACTIONS),
+    }[name]
+
+
+#: Every name a method's table may have.
+TABLE_NAMES: frozenset[str] = frozenset(name for names in METHOD_TABLES.values() for name in names)
 
 #: Largest seed accepted: seeds are stored as SQLite integers (signed 64-bit).
 MAX_SEED = 2**63 - 1
@@ -136,7 +173,8 @@ class Training:
         check_int("training.w_steps", self.w_steps, 0, 10**10)
         check_int("training.test_steps", self.test_steps, 1, 10**10)
         check_int("training.test_runs", self.test_runs, 1, 10**8)
-        if self.method not in METHODS:
+        # A method is named by a string alone: none of METHODS.md's methods takes an option.
+        if not isinstance(self.method, str) or self.method not in METHODS:
             raise JobError("training.method", f"unknown method {self.method!r} (known: {', '.join(METHODS)})")
 
 
@@ -208,8 +246,10 @@ class Result:
 
     Tables are per agent, in the job's agent order.  ``owners`` covers the 2000
     full states ``x = (i, n, f, p)`` at index ``i*1000 + n*100 + f*10 + p``: the
-    owning agent's index, or -1 where ``n == 9`` (not part of the ownership).
-    ``visits`` counts how often each full state was sensed during training.
+    owning agent's index, -1 where ``n == 9`` (not part of the ownership), or
+    :data:`COMPROMISE` (-2) where a method of :data:`ACTION_METHODS` chose an
+    action no agent suggested.  ``visits`` counts how often each full state was
+    sensed during training.
     """
 
     F: float
@@ -223,13 +263,13 @@ class Result:
     encounters: int
     """Predator encounters in the test phase."""
     ownership: tuple[float, ...]
-    """Each agent's share of the owned states, in percent; sums to 100."""
+    """Each agent's share of the owned states, in percent; with ``compromise``, sums to 100."""
     owners: tuple[int, ...]
-    """Owner of each full state (2000 entries), -1 where n == 9."""
+    """Owner of each full state (2000 entries), -1 where n == 9, -2 for a compromise."""
     visits: tuple[int, ...]
     """Times each full state was sensed during the Q and W phases (2000 entries)."""
     W: tuple[tuple[float, ...], ...]
-    """Each agent's W table, indexed by its own state."""
+    """Each agent's W table, indexed by its own state (for the methods learning no W: see METHODS.md 2)."""
     Q: tuple[tuple[tuple[float, ...], ...], ...]
     """Each agent's Q table, [state][action]."""
     seconds: float
@@ -240,6 +280,14 @@ class Result:
     """Version of wcore that computed it."""
     engine: str
     """Which implementation ran the loop: "kernel" or "reference"."""
+    compromise: float = 0.0
+    """Share of the owned states whose chosen action no agent suggested, in percent."""
+    tables: tuple[tuple[str, tuple[tuple[float, ...], ...]], ...] = ()
+    """The method's own learnt tables, (name, rows) in :data:`METHOD_TABLES` order (shapes: :func:`table_shape`)."""
+
+    def table(self, name: str) -> tuple[tuple[float, ...], ...]:
+        """The method's table ``name``; KeyError if the method learns none of that name."""
+        return dict(self.tables)[name]
 
     def science(self) -> dict[str, Any]:
         """Everything but timing and engine: what must be bit-identical across engines."""
@@ -256,6 +304,7 @@ class Result:
         d["visits"] = list(self.visits)
         d["W"] = [list(w) for w in self.W]
         d["Q"] = [[list(row) for row in q] for q in self.Q]
+        d["tables"] = {name: [list(row) for row in table] for name, table in self.tables}
         return d
 
     @classmethod
@@ -263,10 +312,11 @@ class Result:
         """A result from plain values; every number must be a finite number of the right kind.
 
         Nothing is coerced: a string, a bool, a NaN or an infinity anywhere is a
-        JobError naming its place (``result.W[1][3]``).
+        JobError naming its place (``result.W[1][3]``).  ``compromise`` and
+        ``tables`` may be missing (results stored before the thesis's methods).
         """
         names = {f.name for f in dataclasses.fields(cls)}
-        d = as_mapping(data, "result", names, required=names)
+        d = as_mapping(data, "result", names, required=names - {"compromise", "tables"})
         for name in ("code_version", "engine"):
             check_name(f"result.{name}", d[name])
         return cls(
@@ -276,7 +326,7 @@ class Result:
             delivered=as_int("result.delivered", d["delivered"]),
             encounters=as_int("result.encounters", d["encounters"]),
             ownership=as_floats("result.ownership", d["ownership"]),
-            owners=as_ints("result.owners", d["owners"], -1),
+            owners=as_ints("result.owners", d["owners"], COMPROMISE),
             visits=as_ints("result.visits", d["visits"]),
             W=tuple(as_floats(f"result.W[{i}]", w) for i, w in enumerate(as_list("result.W", d["W"]))),
             Q=tuple(
@@ -287,6 +337,12 @@ class Result:
             steps_per_second=as_float("result.steps_per_second", d["steps_per_second"]),
             code_version=d["code_version"],
             engine=d["engine"],
+            compromise=as_float("result.compromise", d.get("compromise", 0.0)),
+            tables=tuple(
+                (name, tuple(as_floats(f"result.tables.{name}[{r}]", row)
+                             for r, row in enumerate(as_list(f"result.tables.{name}", table))))
+                for name, table in as_mapping(d.get("tables", {}), "result.tables", set(TABLE_NAMES)).items()
+            ),  # fmt: skip
         )
 
 

@@ -40,9 +40,9 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from wcore.job import Job
+from wcore.job import METHOD_TABLES, METHODS, Job, table_shape
 from wcore.rng import below, initial_state, uniform
-from wcore.wlearning import Outcome, agent_reward
+from wcore.wlearning import Outcome, agent_reward, best_q, global_rewards
 from wcore.world import (
     ARRIVED_AT_NEST,
     DELIVERED_FOOD,
@@ -179,20 +179,52 @@ class Ground(NamedTuple):
     pred_pos: np.ndarray  # int64[n_predators]: x * span + y
 
 
+class Method(NamedTuple):
+    """The job's action-selection method as the loop takes it (METHODS.md; the rules: wcore.selection)."""
+
+    code: int  # one of the method codes below
+    own: np.ndarray  # float64: the method's own table, flat row-major (wcore.job.table_shape); empty if none
+    n_own: np.ndarray  # int64: updates of each entry of it
+    r_global: np.ndarray  # float64[32]: the global reward r_G of each events mask
+
+
+#: The loop's code of each method, in wcore.job.METHODS order.
+(W_LEARNING, W_LEARNING_FULL, W_EQUALS_Q, NEGOTIATED, MIN_WORST, COLLECTIVE, COLLECTIVE_W, HIERARCHICAL,
+ MONOLITHIC) = range(len(METHODS))  # fmt: skip
+METHOD_CODE = {name: code for code, name in enumerate(METHODS)}
+
+
+def method_tables(job: Job) -> Method:
+    """The job's method: its code, a fresh own table (zero; W_full is drawn in the loop) and r_G."""
+    size = sum(math.prod(table_shape(name, len(job.agents))) for name in METHOD_TABLES.get(job.training.method, ()))
+    r_global = np.array(global_rewards(job), dtype=np.float64)
+    return Method(METHOD_CODE[job.training.method], np.zeros(size), np.zeros(size, np.int64), r_global)
+
+
 def run(job: Job) -> Outcome:
-    """Train and test the job's collection with the compiled loop."""
+    """Train and test the job's collection under its method with the compiled loop."""
     t = job.training
-    delivered, encounters, learnt, visits = run_loop(job, t.q_steps, t.w_steps, job.test_steps)
+    delivered, encounters, learnt, method, visits = run_loop(job, t.q_steps, t.w_steps, job.test_steps)
     bounds = [*map(int, agent_tables(job).w_offset), learnt.W.size]
     spans = list(zip(bounds[:-1], bounds[1:], strict=True))
-    W_tables = [learnt.W[lo:hi].tolist() for lo, hi in spans]
     Q_tables = [learnt.Q[N_ACTIONS * lo : N_ACTIONS * hi].reshape(-1, N_ACTIONS).tolist() for lo, hi in spans]
-    return Outcome(int(delivered), int(encounters), visits.tolist(), W_tables, Q_tables)
+    if method.code == W_EQUALS_Q:
+        W_tables = [best_q(q) for q in Q_tables]  # W_i(s) = max_a Q_i(s, a), as the reference's rule
+    else:
+        W_tables = [learnt.W[lo:hi].tolist() for lo, hi in spans]
+    tables = {
+        name: method.own.reshape(table_shape(name, len(job.agents))).tolist()
+        for name in METHOD_TABLES.get(t.method, ())
+    }
+    return Outcome(int(delivered), int(encounters), visits.tolist(), W_tables, Q_tables, tables)
 
 
-def run_loop(job: Job, q_steps: int, w_steps: int, test_steps: int) -> tuple[int, int, Learnt, np.ndarray]:
-    """The compiled loop on fresh tables with the given phase lengths: (delivered, encounters, tables, visits)."""
-    world, agents = world_tables(job), agent_tables(job)
+def run_loop(job: Job, q_steps: int, w_steps: int, test_steps: int) -> tuple[int, int, Learnt, Method, np.ndarray]:
+    """The compiled loop on fresh tables with the given phase lengths.
+
+    Returns (delivered, encounters, the agents' tables, the method's, visits).
+    """
+    world, agents, method = world_tables(job), agent_tables(job), method_tables(job)
     n_w = sum(a.n_states for a in job.agents)
     n_q = n_w * N_ACTIONS
     learnt = Learnt(
@@ -207,10 +239,10 @@ def run_loop(job: Job, q_steps: int, w_steps: int, test_steps: int) -> tuple[int
     visits = np.zeros(N_FULL_STATES, dtype=np.int64)
     seed = initial_state(job.seed)
     delivered, encounters = _run_job(
-        seed, world, agents, job.training.gamma, q_steps, w_steps, test_steps, learnt, ground, visits,
+        seed, world, agents, method, job.training.gamma, q_steps, w_steps, test_steps, learnt, ground, visits,
         np.zeros(agents.n_agents, np.int64), np.zeros(agents.n_agents, np.int64)
-    )
-    return delivered, encounters, learnt, visits
+    )  # fmt: skip
+    return delivered, encounters, learnt, method, visits
 
 
 # --- the compiled pieces -------------------------------------------------------------
@@ -385,25 +417,166 @@ def _update_q(Q, n_Q, Q_max, Q_arg, row, a, target):
 
 
 @numba.njit(cache=True, inline="always")
-def _update_w(W, n_W, row, q_suggested, target):
-    """Eq. 3: ``W(x) := (1 - alpha) W(x) + alpha (Q(x, a_i) - target)``, ``alpha = 1 / n_W(x)``."""
-    n_W[row] += 1
-    alpha = 1.0 / n_W[row]
-    W[row] = (1.0 - alpha) * W[row] + alpha * (q_suggested - target)
+def _blend(table, counts, j, value):
+    """``table[j] := (1 - alpha) table[j] + alpha value``, ``alpha = 1 / n(j)`` counting this update."""
+    counts[j] += 1
+    alpha = 1.0 / counts[j]
+    table[j] = (1.0 - alpha) * table[j] + alpha * value
 
 
 @numba.njit(cache=True, inline="always")
-def _leader(W, rows):
-    """``k = argmax_i W_i(s_i)``, ties to the lowest agent."""
+def _update_w(W, n_W, row, q_suggested, target):
+    """Eq. 3: ``W(x) := (1 - alpha) W(x) + alpha (Q(x, a_i) - target)``, ``alpha = 1 / n_W(x)``."""
+    _blend(W, n_W, row, q_suggested - target)
+
+
+@numba.njit(cache=True, inline="always")
+def _first_max_at(values, rows):
+    """The first i with the largest ``values[rows[i]]``."""
     k = 0
     for i in range(1, rows.size):
-        if W[rows[i]] > W[rows[k]]:
+        if values[rows[i]] > values[rows[k]]:
             k = i
     return k
 
 
+@numba.njit(cache=True, inline="always")
+def _first_min_at(values, rows):
+    """The first i with the smallest ``values[rows[i]]``."""
+    k = 0
+    for i in range(1, rows.size):
+        if values[rows[i]] < values[rows[k]]:
+            k = i
+    return k
+
+
+@numba.njit(cache=True, inline="always")
+def _first_max(values, start, count, stride):
+    """The first j in 0..count-1 with the largest ``values[start + j * stride]``."""
+    k = 0
+    for j in range(1, count):
+        if values[start + j * stride] > values[start + k * stride]:
+            k = j
+    return k
+
+
+@numba.njit(cache=True, inline="always")
+def _negotiate(k, rows, suggested, Q, Q_max):
+    """Negotiated W-learning's walk from first leader ``k`` (METHODS.md 5); returns the agent obeyed."""
+    w_lead = 0.0  # what the first leader loses by being obeyed
+    while rows.size > 1:
+        a_k = suggested[k]
+        rival = -1
+        w_rival = 0.0
+        for i in range(rows.size):  # w_i = m_i - Q_i(s_i, a_k); the lowest i != k with the largest
+            if i != k:
+                w = Q_max[rows[i]] - Q[rows[i] * N_ACTIONS + a_k]
+                if rival < 0 or w > w_rival:
+                    rival = i
+                    w_rival = w
+        if w_rival <= w_lead:
+            break
+        k = rival
+        w_lead = w_rival  # the new leader keeps the value it won with
+    return k
+
+
+@numba.njit(cache=True, inline="always")
+def _least_worst_action(rows, Q, Q_max):
+    """``argmin_a max_i d_i(a)``, ``d_i(a) = m_i - Q_i(s_i, a)`` (Minimize the Worst Unhappiness)."""
+    best_a = 0
+    best_u = 0.0
+    for a in range(N_ACTIONS):
+        u = Q_max[rows[0]] - Q[rows[0] * N_ACTIONS + a]
+        for i in range(1, rows.size):
+            d = Q_max[rows[i]] - Q[rows[i] * N_ACTIONS + a]
+            if d > u:
+                u = d
+        if a == 0 or u < best_u:
+            best_a = a
+            best_u = u
+    return best_a
+
+
+@numba.njit(cache=True, inline="always")
+def _collective_action(rows, Q):
+    """``argmax_a sum_i Q_i(s_i, a)``, summed in agent order from +0.0 (Maximize Collective Happiness)."""
+    best_a = 0
+    best_s = 0.0
+    for a in range(N_ACTIONS):
+        total = 0.0
+        for i in range(rows.size):
+            total += Q[rows[i] * N_ACTIONS + a]
+        if a == 0 or total > best_s:
+            best_a = a
+            best_s = total
+    return best_a
+
+
+@numba.njit(cache=True, inline="always")
+def _choose(code, learning, rng, x, rows, suggested, Q, Q_max, W, own):
+    """Steps 3-4 of a phase-2 or test step: the method's own draw and the executed action.
+
+    Returns (a, k), ``k`` the agent obeyed, -1 for the methods that choose an action.
+    """
+    n = rows.size
+    if code == W_LEARNING:
+        k = _first_max_at(W, rows)
+    elif code == W_LEARNING_FULL:
+        k = _first_max(own, x, n, N_FULL_STATES)  # W_full[i][x]
+    elif code == W_EQUALS_Q:
+        k = _first_max_at(Q_max, rows)
+    elif code == NEGOTIATED:
+        k = _negotiate(below(rng, n), rows, suggested, Q, Q_max)
+    elif code == MIN_WORST:
+        return _least_worst_action(rows, Q, Q_max), -1
+    elif code == COLLECTIVE:
+        return _collective_action(rows, Q), -1
+    elif code == COLLECTIVE_W:
+        k = _first_min_at(W, rows)
+    elif code == HIERARCHICAL:
+        k = below(rng, n) if learning else _first_max(own, x * n, n, 1)  # Q_switch[x][j]
+    else:  # MONOLITHIC: its training actions are the Q phase's random ones
+        return _first_max(own, x * N_ACTIONS, N_ACTIONS, 1), -1  # Q_mono[x][a]
+    return suggested[k], k
+
+
+@numba.njit(cache=True, inline="always")
+def _target(agents, Q_max, i, events, y, gamma):
+    """Agent i's ``r_i + gamma max_b Q_i(s_i(y), b)``, with Q as it stands."""
+    return agents.reward_table[i, events] + gamma * Q_max[agents.w_offset[i] + agents.state_map[i, y]]
+
+
+@numba.njit(cache=True, inline="always")
+def _learn_method(code, k, a, x, y, events, gamma, rows, suggested, agents, Q, Q_max, W, n_W, own, n_own, r_global):
+    """The method's own update after every agent's eq. 2 (METHODS.md 3-10); targets read after eq. 2."""
+    n = rows.size
+    if code == W_LEARNING:
+        for i in range(n):
+            if i != k:  # eq. 3 on W_i(s_i); the leader's W is never updated
+                q_mine = Q[rows[i] * N_ACTIONS + suggested[i]]
+                _update_w(W, n_W, rows[i], q_mine, _target(agents, Q_max, i, events, y, gamma))
+    elif code == W_LEARNING_FULL:
+        for i in range(n):
+            if i != k:  # eq. 3 on W_full(i, x)
+                q_mine = Q[rows[i] * N_ACTIONS + suggested[i]]
+                _update_w(own, n_own, i * N_FULL_STATES + x, q_mine, _target(agents, Q_max, i, events, y, gamma))
+    elif code == COLLECTIVE_W:
+        cost = 0.0  # sum_{i != k} (Q_i(s_i, a_i) - (r_i + gamma max_b Q_i(s_i(y), b)))
+        for i in range(n):
+            if i != k:
+                cost += Q[rows[i] * N_ACTIONS + suggested[i]] - _target(agents, Q_max, i, events, y, gamma)
+        _blend(W, n_W, rows[k], cost)
+    elif code == HIERARCHICAL:  # Q_S(x, k) towards r_G + gamma max_l Q_S(y, l)
+        _blend(own, n_own, x * n + k, r_global[events] + gamma * own[y * n + _first_max(own, y * n, n, 1)])
+    elif code == MONOLITHIC:  # Q_M(x, a) towards r_G + gamma max_b Q_M(y, b)
+        y_best = own[y * N_ACTIONS + _first_max(own, y * N_ACTIONS, N_ACTIONS, 1)]
+        _blend(own, n_own, x * N_ACTIONS + a, r_global[events] + gamma * y_best)
+
+
 @numba.njit(cache=True, nogil=True, _nrt=False)  # nogil: a worker's courier thread talks while a job runs
-def _run_job(rng, world, agents, gamma, q_steps, w_steps, test_steps, learnt, ground, visits, rows, suggested):
+def _run_job(rng, world, agents, method, gamma, q_steps, w_steps, test_steps, learnt, ground, visits, rows,
+             suggested):  # fmt: skip
     """The whole job; fills the tables and visits; returns (delivered, encounters) of the test.
 
     ``rows`` and ``suggested`` are scratch (one entry per agent): each agent's
@@ -411,8 +584,9 @@ def _run_job(rng, world, agents, gamma, q_steps, w_steps, test_steps, learnt, gr
     """
     Q, n_Q, Q_max, Q_arg, W, n_W = learnt
     food_pos, food_at, pred_x, pred_y, pred_pos = ground
-    w_offset, state_map, reward_table = agents.w_offset, agents.state_map, agents.reward_table
-    # W uniform in [-0.001, 0), agent by agent, state by state, before the world is first laid
+    code, own, n_own, r_global = method
+    w_offset, state_map = agents.w_offset, agents.state_map
+    # SPEC's W uniform in [-0.001, 0), agent by agent, state by state, before the world is first laid
     for j in range(W.size):
         W[j] = -0.001 * (1.0 - uniform(rng))
     run_step = -1  # steps taken in the current run; -1 = no run yet
@@ -420,6 +594,9 @@ def _run_job(rng, world, agents, gamma, q_steps, w_steps, test_steps, learnt, gr
     delivered = encounters = 0
     training = q_steps + w_steps
     for t in range(training + test_steps):
+        if t == q_steps and code == W_LEARNING_FULL:  # W_full(i, x), drawn once the Q phase is over
+            for j in range(own.size):
+                own[j] = -0.001 * (1.0 - uniform(rng))
         if t == training and world.run_steps > 0:
             run_step = -1  # the test phase starts a fresh run
         if run_step < 0 or run_step == world.run_steps:
@@ -428,34 +605,34 @@ def _run_job(rng, world, agents, gamma, q_steps, w_steps, test_steps, learnt, gr
             run_step = 0
         run_step += 1
 
-        # 1. x (the last step's y unless the world was laid), the executed action
-        if t < training:
+        # 1.-4. x (the last step's y unless the world was laid); the executed action
+        learning = t < training
+        if learning:
             visits[x] += 1
         for i in range(agents.n_agents):
             rows[i] = w_offset[i] + state_map[i, x]
-        if t < q_steps:
+        if t < q_steps or (code == MONOLITHIC and learning):
             a = below(rng, N_ACTIONS)
             k = -1
         else:
-            k = _leader(W, rows)
             for i in range(agents.n_agents):
                 suggested[i] = Q_arg[rows[i]]
-            a = suggested[k]
+            a, k = _choose(code, learning, rng, x, rows, suggested, Q, Q_max, W, own)
 
-        # 2.-7. the world moves; 8. y, and whether the predator went out of sight
+        # SPEC 1 steps 2.-7. the world moves; 8. y, and whether the predator went out of sight
         rx, ry, carrying, events = _step_world(rng, world, food_pos, food_at, pred_x, pred_y, pred_pos, rx, ry,
                                                carrying, a)  # fmt: skip
         y = _sense(world, food_pos, pred_pos, rx, ry, carrying)
         if _p_of(x) != NONE and _p_of(y) == NONE:
             events |= SHOOK_OFF_PREDATOR
 
-        # 9. learn: every agent's eq. 2 for a; when k led, eq. 3 for i != k (its target read after eq. 2)
-        if t < training:
+        # 5. learn: every agent's eq. 2 for a, then the method's own table; or score the test
+        if learning:
             for i in range(agents.n_agents):
-                row, row_y, r = rows[i], w_offset[i] + state_map[i, y], reward_table[i, events]
-                _update_q(Q, n_Q, Q_max, Q_arg, row, a, r + gamma * Q_max[row_y])
-                if k >= 0 and i != k:
-                    _update_w(W, n_W, row, Q[row * N_ACTIONS + suggested[i]], r + gamma * Q_max[row_y])
+                _update_q(Q, n_Q, Q_max, Q_arg, rows[i], a, _target(agents, Q_max, i, events, y, gamma))
+            if t >= q_steps or code == MONOLITHIC:
+                _learn_method(code, k, a, x, y, events, gamma, rows, suggested, agents, Q, Q_max, W, n_W, own,
+                              n_own, r_global)  # fmt: skip
         else:
             delivered += (events & DELIVERED_FOOD) != 0
             encounters += (events & ENCOUNTERED_PREDATOR) != 0

@@ -5,10 +5,13 @@ and turns the raw outcome into a :class:`wcore.job.Result`:
 
 - ``F`` = food delivered per 100 test steps (runs mode: per run), ``P`` =
   predator encounters likewise, ``fitness = c_f F - c_p P``;
-- ``owners``: for each full state ``x`` with ``n != 9`` the agent with the largest
-  ``W_i(s_i(x))`` (ties: lowest index), -1 where ``n == 9``; ``ownership``: each
-  agent's share of those states in percent;
-- ``visits``, ``W``, ``Q`` as the engine left them; timing and versions.
+- ``owners``: for each full state ``x`` with ``n != 9`` its owner by the method's
+  rule (:meth:`wcore.selection.Rule.owners`; W-learning: the agent with the largest
+  ``W_i(s_i(x))``, ties to the lowest index), -1 where ``n == 9``; ``ownership``:
+  each agent's share of those states in percent, ``compromise`` the share owned by
+  no agent (-2, for the methods that choose an action);
+- ``visits``, ``W``, ``Q``, the method's ``tables`` as the engine left them; timing
+  and versions.
 
 :func:`trace_test` re-runs a job on the reference engine and records the first
 steps of its test phase, the same run that :func:`run_job` scores.
@@ -22,12 +25,11 @@ from dataclasses import dataclass
 import numpy as np
 
 import wcore
-from wcore.job import Job, Result
-from wcore.kernel import sense_tables
-from wcore.selection import engine_for
+from wcore.job import COMPROMISE, METHOD_TABLES, Job, Result
+from wcore.selection import RULES, Final, engine_for, reference
 from wcore.validate import JobError
-from wcore.wlearning import run as run_reference
-from wcore.world import N_FULL_STATES, NONE, AntWorld
+from wcore.wlearning import Outcome
+from wcore.world import N_FULL_STATES, N_STRIDE, NONE, SENSES, AntWorld
 
 
 def run_job(job: Job, engine: str = "kernel") -> Result:
@@ -36,7 +38,10 @@ def run_job(job: Job, engine: str = "kernel") -> Result:
     start = time.perf_counter()
     outcome = run(job)
     F, P = rates(job, outcome.delivered, outcome.encounters)
-    owners = owner_map(job, outcome.W)
+    owners = owner_map(job, outcome)
+    ownership, compromise = shares(owners, len(job.agents))
+    names = METHOD_TABLES.get(job.training.method, ())
+    tables = tuple((name, tuple(map(tuple, outcome.tables[name]))) for name in names)
     seconds = time.perf_counter() - start
     steps = job.training.q_steps + job.training.w_steps + job.test_steps
     return Result(
@@ -45,7 +50,7 @@ def run_job(job: Job, engine: str = "kernel") -> Result:
         fitness=job.fitness.c_f * F - job.fitness.c_p * P,
         delivered=outcome.delivered,
         encounters=outcome.encounters,
-        ownership=shares(owners, len(job.agents)),
+        ownership=ownership,
         owners=owners,
         visits=tuple(outcome.visits),
         W=tuple(tuple(w) for w in outcome.W),
@@ -54,6 +59,8 @@ def run_job(job: Job, engine: str = "kernel") -> Result:
         steps_per_second=steps / max(seconds, 1e-9),  # finite: a clock too coarse to see the job
         code_version=wcore.__version__,
         engine=engine,
+        compromise=compromise,
+        tables=tables,
     )
 
 
@@ -64,21 +71,20 @@ def rates(job: Job, delivered: int, encounters: int) -> tuple[float, float]:
     return delivered / job.training.test_runs, encounters / job.training.test_runs
 
 
-def owner_map(job: Job, W: list[list[float]]) -> tuple[int, ...]:
-    """Owner of each full state: argmax_i W_i(s_i(x)) (ties: lowest index), -1 where n == 9."""
-    w_offset, state_map = sense_tables(job)
-    ws = np.array([v for w in W for v in w])[w_offset[:, None] + state_map]  # [agent, full state]
-    owners = np.argmax(ws, axis=0)  # the first maximum: ties to the lowest index
-    owners[np.arange(N_FULL_STATES) // 100 % 10 == NONE] = -1
+def owner_map(job: Job, outcome: Outcome) -> tuple[int, ...]:
+    """Owner of each full state by the job's method's rule, -1 where n == 9."""
+    owners = RULES[job.training.method].owners(Final.of(job, outcome))
+    owners[np.arange(N_FULL_STATES) // N_STRIDE % SENSES["n"] == NONE] = -1
     return tuple(owners.tolist())
 
 
-def shares(owners: tuple[int, ...], n_agents: int) -> tuple[float, ...]:
-    """Each agent's share of the owned states, in percent."""
+def shares(owners: tuple[int, ...], n_agents: int) -> tuple[tuple[float, ...], float]:
+    """(each agent's share of the owned states, the compromise share), in percent."""
     owned = np.asarray(owners)
+    owned = owned[owned != -1]
     counts = np.bincount(owned[owned >= 0], minlength=n_agents).tolist()
-    total = sum(counts)
-    return tuple(100.0 * c / total for c in counts)
+    total = owned.size
+    return tuple(100.0 * c / total for c in counts), 100.0 * int(np.sum(owned == COMPROMISE)) / total
 
 
 @dataclass(frozen=True)
@@ -91,7 +97,7 @@ class Frame:
     """Each food slot's cell, None when empty."""
     predators: tuple[tuple[int, int], ...]
     leader: int
-    """Index of the agent whose action was executed."""
+    """Index of the agent whose action was executed, or COMPROMISE (an action no agent suggested)."""
     delivered: int
     """Food delivered in the test so far."""
     encounters: int
@@ -118,5 +124,5 @@ def trace_test(job: Job, steps: int) -> Trace:
             food, predators = tuple(world.food), tuple(world.predators)
             frames.append(Frame(world.robot, world.carrying, food, predators, leader, delivered, encounters))
 
-    run_reference(job, observer=record)
+    reference(job, observer=record)
     return Trace(job.world.nest, job.world.size, tuple(frames))

@@ -1,4 +1,4 @@
-"""W-learning, the readable reference (paper section 3; SPEC 2-3).
+"""W-learning, the readable reference (paper section 3; SPEC 2-3), and the phases every method shares.
 
 A collection of selfish Q-learners shares one robot.  Each agent ``A_i`` sees its
 own projection ``s_i`` of the full state ``x``, earns its own reward ``r_i`` and
@@ -26,6 +26,12 @@ the fired events the agent names; its ``else`` reward when none of them fired.
 An agent's state index is the mixed-radix number of its senses in the order it
 lists them (``("i", "f")`` gives ``i*10 + f``).
 
+How the robot chooses in the W phase and the test is the job's method (SPEC's
+W-learning or one of the thesis's, METHODS.md): :func:`run` lives the phases and
+asks a :class:`wcore.selection.Rule` at the points METHODS.md 2 names; the
+W-learning rule itself (the leader, eq. 3 for the others) is
+:class:`wcore.selection.WLearning`, with :meth:`Learner.update_w` here.
+
 Choices where SPEC is silent
 - ``visits`` counts the state ``x`` sensed at step 1 of each Q and W phase step.
 - In runs mode the restarts count from the job's first step through the Q and
@@ -38,6 +44,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from wcore.job import Agent, Job
 from wcore.rng import Rng
@@ -51,6 +58,9 @@ from wcore.world import (
     AntWorld,
     Senses,
 )
+
+if TYPE_CHECKING:
+    from wcore.selection import Rule
 
 
 @dataclass
@@ -67,6 +77,8 @@ class Outcome:
     """Each agent's W table."""
     Q: list[list[list[float]]]
     """Each agent's Q table, [state][action]."""
+    tables: dict[str, list[list[float]]]
+    """The method's own learnt tables by name (``wcore.job.METHOD_TABLES``)."""
 
 
 class StepSize:
@@ -96,6 +108,21 @@ def agent_reward(agent: Agent, events: int) -> float:
             total += reward
             fired = True
     return total if fired else agent.else_reward
+
+
+def global_reward(c_f: float, c_p: float, events: int) -> float:
+    """METHODS.md 2: ``r_G = c_F [delivered_food fired] - c_P [encountered_predator fired]``."""
+    return c_f * float(bool(events & DELIVERED_FOOD)) - c_p * float(bool(events & ENCOUNTERED_PREDATOR))
+
+
+def global_rewards(job: Job) -> list[float]:
+    """``r_G`` of every events mask, with the job's fitness weights."""
+    return [global_reward(job.fitness.c_f, job.fitness.c_p, events) for events in range(1 << len(EVENT_BIT))]
+
+
+def best_q(q: list[list[float]]) -> list[float]:
+    """``max_a Q(s, a)`` of every state."""
+    return [max(row) for row in q]
 
 
 def initial_w(rng: Rng) -> float:
@@ -132,20 +159,35 @@ class Learner:
         self.w[s] = (1.0 - alpha) * self.w[s] + alpha * (self.q[s][a_i] - (r + gamma * max(self.q[s2])))
 
 
-def leader(learners: list[Learner], states: list[int]) -> int:
-    """``k = argmax_i W_i(s_i)``, ties to the lowest agent index."""
-    ws = [lr.w[s] for lr, s in zip(learners, states, strict=True)]
-    return ws.index(max(ws))
+@dataclass(frozen=True)
+class Moment:
+    """Step 2 of a step (METHODS.md 2): the full state and every agent's view of it."""
+
+    x: Senses
+    states: list[int]
+    """``s_i``: each agent's own state."""
+    suggested: list[int]
+    """``a_i = argmax_a Q_i(s_i, a)``, ties to the lowest action."""
+    best: list[float]
+    """``m_i = Q_i(s_i, a_i)``."""
+
+    @classmethod
+    def sense(cls, learners: list[Learner], x: Senses) -> Moment:
+        states = [lr.state_of[x.index] for lr in learners]
+        suggested = [lr.suggest(s) for lr, s in zip(learners, states, strict=True)]
+        best = [lr.q[s][a] for lr, s, a in zip(learners, states, suggested, strict=True)]
+        return cls(x, states, suggested, best)
 
 
-#: Called after each test step with (world, leader, delivered so far, encounters so far).
+#: Called after each test step with (world, owner of the step, delivered so far, encounters so far).
 TestObserver = Callable[[AntWorld, int, int, int], None]
 
 
-def run(job: Job, observer: TestObserver | None = None) -> Outcome:
-    """Train and test the job's collection (Q phase, W phase, test) from its seed."""
+def run(job: Job, rule_type: type[Rule], observer: TestObserver | None = None) -> Outcome:
+    """Train and test the job's collection under its method's rule (Q phase, phase 2, test) from its seed."""
     rng = Rng(job.seed)
-    learners = [Learner(agent, rng) for agent in job.agents]
+    learners = [Learner(agent, rng) for agent in job.agents]  # SPEC's initial W draws, for every method
+    rule = rule_type(job, learners, rng)
     world = AntWorld(job.world, rng)
     gamma = job.training.gamma
     visits = [0] * N_FULL_STATES
@@ -156,41 +198,42 @@ def run(job: Job, observer: TestObserver | None = None) -> Outcome:
         visits[x.index] += 1
         a = rng.below(N_ACTIONS)
         events, y = world.step(x, a)
-        for lr in learners:
-            s, s2 = lr.state_of[x.index], lr.state_of[y.index]
-            lr.update_q(s, a, lr.reward_of[events], s2, gamma)
+        learn_q(learners, x, a, events, y, gamma)
+        rule.learn_q_phase(x, a, events, y)
 
+    rule.begin_phase2()
     for _ in range(job.training.w_steps):
         world.begin_step()
         x = world.sense()
         visits[x.index] += 1
-        states = [lr.state_of[x.index] for lr in learners]
-        suggested = [lr.suggest(s) for lr, s in zip(learners, states, strict=True)]
-        k = leader(learners, states)
-        events, y = world.step(x, suggested[k])
-        for i, lr in enumerate(learners):
-            s, s2, r = states[i], lr.state_of[y.index], lr.reward_of[events]
-            lr.update_q(s, suggested[k], r, s2, gamma)
-            if i != k:
-                lr.update_w(s, suggested[i], r, s2, gamma)
+        now = Moment.sense(learners, x)
+        a, k = rule.choose(now, learning=True)
+        events, y = world.step(x, a)
+        learn_q(learners, x, a, events, y, gamma)
+        rule.learn(now, a, k, events, y)
 
-    delivered, encounters = _test(job, world, learners, observer)
-    return Outcome(delivered, encounters, visits, [lr.w for lr in learners], [lr.q for lr in learners])
+    delivered, encounters = _test(job, world, learners, rule, observer)
+    return Outcome(delivered, encounters, visits, rule.w_tables(), [lr.q for lr in learners], rule.tables())
 
 
-def _test(job: Job, world: AntWorld, learners: list[Learner], observer: TestObserver | None) -> tuple[int, int]:
-    """The test phase: the leader obeyed, nothing learnt; return (delivered, encounters)."""
+def learn_q(learners: list[Learner], x: Senses, a: int, events: int, y: Senses, gamma: float) -> None:
+    """Every agent's eq. 2 for the executed action, in agent order."""
+    for lr in learners:
+        lr.update_q(lr.state_of[x.index], a, lr.reward_of[events], lr.state_of[y.index], gamma)
+
+
+def _test(job: Job, world: AntWorld, learners: list[Learner], rule: Rule, observer: TestObserver | None):
+    """The test phase: the rule obeyed, nothing learnt; return (delivered, encounters)."""
     if job.world.run_steps is not None:
         world.end_run()
     delivered = encounters = 0
     for _ in range(job.test_steps):
         world.begin_step()
         x = world.sense()
-        states = [lr.state_of[x.index] for lr in learners]
-        k = leader(learners, states)
-        events, _ = world.step(x, learners[k].suggest(states[k]))
+        a, owner = rule.choose(Moment.sense(learners, x), learning=False)
+        events, _ = world.step(x, a)
         delivered += bool(events & DELIVERED_FOOD)
         encounters += bool(events & ENCOUNTERED_PREDATOR)
         if observer is not None:
-            observer(world, k, delivered, encounters)
+            observer(world, owner, delivered, encounters)
     return delivered, encounters
