@@ -3,8 +3,10 @@
 Not a test.  Prints the machine, the default job's time on the kernel, the
 reference beside it (on a shorter job: it runs at tens of thousands of steps per
 second), the compile time (first call in a fresh process with an empty numba
-cache, then with the cache filled) and where the time goes (steps/s per phase,
-and with the world emptied of food and predators).
+cache, then with the cache filled), where the time goes (steps/s per phase,
+and with the world emptied of food and predators), and the default job under
+every action-selection method (METHODS.md) against W-learning's, with the
+phases of the slowest.
 
     python bench/bench_kernel.py [--repeat 5]
 """
@@ -23,12 +25,14 @@ import numpy as np
 
 from wcore import kernel
 from wcore.config import job_from_config
+from wcore.job import METHODS
 from wcore.train import run_job
 
 FIRST_CALL = """
 import time
 t = time.perf_counter()
 from wcore.config import job_from_config
+from wcore.job import METHODS
 from wcore.train import run_job
 job = job_from_config({"training": {"q_steps": 1, "w_steps": 1, "test_steps": 1}})
 run_job(job)
@@ -106,6 +110,23 @@ def main() -> None:
     loop = best_of(args.repeat, lambda: kernel.run_loop(job, t.q_steps, t.w_steps, job.test_steps))
     around = (seconds - loop) * 1e3
     print(f"  default job: compiled loop {loop * 1e3:.1f} ms, around it (tables, result) {around:.1f} ms")
+
+    print("the default job under each method (kernel, best of the repeats; ratio to w-learning):")
+    times = {}
+    for method in METHODS:
+        job = job_from_config({"training": {"method": method}})
+        run_job(job)
+        times[method] = best_of(args.repeat, lambda job=job: run_job(job))
+    for method, seconds in times.items():
+        print(f"  {method:24s} {seconds * 1e3:6.1f} ms  {seconds / times['w-learning']:4.2f}x")
+    slowest = max(times, key=times.get)
+    job = job_from_config({"training": {"method": slowest}})
+    rates = phase_rates(job, args.repeat)
+    t = job.training
+    loop = best_of(args.repeat, lambda: kernel.run_loop(job, t.q_steps, t.w_steps, job.test_steps))
+    around = (times[slowest] - loop) * 1e3
+    print(f"  slowest, {slowest}: " + "  ".join(f"{k} {1e9 / v:4.0f} ns/step" for k, v in rates.items())
+          + f"; compiled loop {loop * 1e3:.1f} ms, around it (tables, owners, result) {around:.1f} ms")
 
 
 if __name__ == "__main__":

@@ -56,6 +56,10 @@ ACTION_METHODS: frozenset[str] = frozenset({"min-worst-unhappiness", "collective
 #: The owner of a state whose chosen action no agent suggested (printed ``*``).
 COMPROMISE = -2
 
+#: The methods whose ``Result.W`` is learnt (or, for W=Q, is its W): the others leave
+#: SPEC's initial draws untouched, and their W listing is not printed.
+LEARNT_W: frozenset[str] = frozenset({"w-learning", "w-equals-q", "collective-w-learning"})
+
 #: Each method's own learnt tables (``Result.tables``) by name.
 METHOD_TABLES: dict[str, tuple[str, ...]] = {
     "w-learning-full": ("W_full",),

@@ -2,21 +2,23 @@
 
 Pure functions from a job and its result to strings:
 
-- :func:`format_summary`: F, P, fitness and the ownership split (``49-35-16``);
+- :func:`format_summary`: F, P, fitness, the method and the ownership split
+  (``49-35-16``, with the compromise share for the methods that choose actions);
 - :func:`format_owner_map`: the owners of one slice of the full state space, e.g.
   ``p=7``: one block per ``i``, rows ``f = 0..9``, columns ``n = 0..8``; an agent
   named ``food`` prints as ``o``, ``nest`` as ``NEST``, ``predator`` as ``pred``,
-  any other by its name; a state never visited in training prints as ``....``;
+  any other by its name; a compromise (an action no agent suggested) as ``*``; a
+  state never visited in training prints as ``....``;
 - :func:`format_w_listing`: every agent's W values sorted descending
   (``food.W(0,0)  0.195``), entries whose agent state was never visited marked
-  ``(never visited)``.
+  ``(never visited)``; for a method that learns no W, one line saying so.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from wcore.job import Job, Result
+from wcore.job import ACTION_METHODS, COMPROMISE, LEARNT_W, Job, Result
 from wcore.kernel import agent_tables
 from wcore.validate import JobError
 from wcore.world import N_FULL_STATES, SENSES
@@ -24,6 +26,8 @@ from wcore.world import N_FULL_STATES, SENSES
 #: How the paper's map prints the paper's agents.
 SYMBOLS = {"food": "o", "nest": "NEST", "predator": "pred"}
 UNVISITED = "...."
+#: A state whose chosen action no agent suggested.
+COMPROMISE_SYMBOL = "*"
 
 
 def format_summary(job: Job, result: Result) -> str:
@@ -31,11 +35,13 @@ def format_summary(job: Job, result: Result) -> str:
     per = "per 100 test steps" if job.world.run_steps is None else "per run"
     names = "-".join(a.name for a in job.agents)
     split = "-".join(f"{share:.0f}" for share in result.ownership)
+    if job.training.method in ACTION_METHODS:
+        split += f" (+ {result.compromise:.0f} compromise, {COMPROMISE_SYMBOL})"
     return (
         f"F = {result.F:.3f}  (food delivered {per}; {result.delivered} in the test)\n"
         f"P = {result.P:.3f}  (predator encounters {per}; {result.encounters} in the test)\n"
         f"fitness = {result.fitness:.3f}  ({job.fitness.c_f:g} F - {job.fitness.c_p:g} P)\n"
-        f"ownership {names}: {split}\n"
+        f"method {job.training.method}; ownership {names}: {split}\n"
         f"seed {job.seed}, {result.engine} engine, {result.seconds:.3f} s "
         f"({result.steps_per_second / 1e6:.2f} M steps/s)"
     )
@@ -45,8 +51,9 @@ def format_owner_map(job: Job, result: Result, slice: str = "p=7") -> str:
     """The owner map of one slice ``p=V`` (rows f) or ``f=V`` (rows p); one block per i, columns n=0..8."""
     fixed, value = _parse_slice(slice)
     row_sense = "f" if fixed == "p" else "p"
-    symbols = [SYMBOLS.get(a.name, a.name) for a in job.agents]
-    width = max(5, *(len(s) + 1 for s in symbols))
+    symbols = {i: SYMBOLS.get(a.name, a.name) for i, a in enumerate(job.agents)}
+    symbols[COMPROMISE] = COMPROMISE_SYMBOL
+    width = max(5, *(len(s) + 1 for s in symbols.values()))
     lines = [f"{slice}:"]
     for i in (0, 1):
         lines.append(f"  i={i}:")
@@ -71,6 +78,8 @@ def _parse_slice(text: str) -> tuple[str, int]:
 
 def format_w_listing(job: Job, result: Result) -> str:
     """All W values of all agents, sorted descending, as in paper 4.3.2."""
+    if job.training.method not in LEARNT_W:
+        return f"(no W listing: {job.training.method} learns no W_i(s_i))"
     visited = _visited_agent_states(job, result)
     entries = []
     for i, agent in enumerate(job.agents):

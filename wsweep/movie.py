@@ -26,10 +26,10 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 from PIL import Image
 
-from wcore.job import Job
+from wcore.job import ACTION_METHODS, COMPROMISE, Job
 from wcore.train import Frame, Trace
 from wcore.validate import JobError
-from wsweep.plots import agent_colours, collection_label, new_figure, units
+from wsweep.plots import COMPROMISE_COLOUR, agent_colours, collection_label, new_figure, units
 
 FOOD_COLOUR = "#ff9f1c"
 PREDATOR_COLOUR = "#222222"
@@ -97,6 +97,9 @@ class Scene:
         self.total = len(trace.frames)
         self.names = [a.name for a in job.agents]
         self.colours = agent_colours(job.agents)
+        if job.training.method in ACTION_METHODS:  # a step whose action no agent suggested
+            self.names.append("compromise")
+            self.colours.append(COMPROMISE_COLOUR)
         self.units = units(job)
         size = trace.size
         self.fig = new_figure(5.6, 6.8)
@@ -165,13 +168,14 @@ class Scene:
         self.food.set_offsets(np.array(food, dtype=float).reshape(-1, 2))
         self.predators.set_offsets(np.array(frame.predators, dtype=float).reshape(-1, 2))
         self.robot.set_offsets([frame.robot])
-        self.robot.set_facecolors([self.colours[frame.leader]])
+        who = len(self.job.agents) if frame.leader == COMPROMISE else frame.leader
+        self.robot.set_facecolors([self.colours[who]])
         self.load.set_offsets(np.array([frame.robot] if frame.carrying else [], dtype=float).reshape(-1, 2))
         F, P = running_rates(self.job, t, frame.delivered, frame.encounters)
         self.status.set_text(
             f"step {t:>{len(str(self.total))}}/{self.total}  F {F:6.3f}  P {P:6.3f} ({self.units})\n"
-            f"in control: {self.names[frame.leader]:<10} {'carrying food' if frame.carrying else 'not carrying'}"
+            f"in control: {self.names[who]:<10} {'carrying food' if frame.carrying else 'not carrying'}"
             f"  delivered {frame.delivered}  encounters {frame.encounters}"
         )
-        self.history[0, t - 1] = frame.leader
+        self.history[0, t - 1] = who
         self.strip.set_data(np.ma.masked_invalid(self.history))

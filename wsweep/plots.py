@@ -26,7 +26,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
 from coordinator.report import ranked
-from wcore.job import Agent, Job, Result
+from wcore.job import ACTION_METHODS, COMPROMISE, Agent, Job, Result
 from wsweep.tables import split
 
 #: The paper's agents keep one colour everywhere: owner maps, legends, the replay.
@@ -34,6 +34,7 @@ NAMED_COLOURS = {"food": "#2ca02c", "nest": "#1f77b4", "predator": "#d62728"}
 #: Colours for any other agents, in order.
 OTHER_COLOURS = ("#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#7f7f7f")
 UNVISITED_COLOUR = "#dddddd"
+COMPROMISE_COLOUR = "#222222"
 FORAGER_COLOUR = "#2ca02c"
 AVOIDER_COLOUR = "#9467bd"
 #: Direction codes of the senses n, f and p (SPEC 1).
@@ -73,9 +74,10 @@ def collection_label(job: Job) -> str:
 def owner_map_figure(job: Job, result: Result, title: str) -> Figure:
     """Owners of every full state with ``n != 9``: one panel per p = 0..9, blocks i=0 over i=1, f × n."""
     colours = agent_colours(job.agents)
-    unvisited = len(colours)
-    cmap = ListedColormap([*colours, UNVISITED_COLOUR]).with_extremes(bad="white")
+    unvisited, compromise = len(colours), len(colours) + 1
+    cmap = ListedColormap([*colours, UNVISITED_COLOUR, COMPROMISE_COLOUR]).with_extremes(bad="white")
     owners = np.asarray(result.owners).reshape(2, 10, 10, 10)  # [i, n, f, p]
+    owners = np.where(owners == COMPROMISE, compromise, owners)
     visits = np.asarray(result.visits).reshape(2, 10, 10, 10)
     fig = new_figure(10.5, 10)
     axes = fig.subplots(2, 5, sharex=True, sharey=True)
@@ -83,7 +85,7 @@ def owner_map_figure(job: Job, result: Result, title: str) -> Figure:
         blocks = [np.where(visits[i, :9, :, p] > 0, owners[i, :9, :, p], unvisited).T for i in (0, 1)]
         gap = np.full((1, 9), np.nan)
         image = np.ma.masked_invalid(np.vstack([blocks[0], gap, blocks[1]]))
-        ax.imshow(image, cmap=cmap, vmin=-0.5, vmax=unvisited + 0.5, interpolation="nearest", aspect="equal")
+        ax.imshow(image, cmap=cmap, vmin=-0.5, vmax=compromise + 0.5, interpolation="nearest", aspect="equal")
         ax.set_title(f"p={p}", fontsize=11, fontweight="bold")
         ax.set_xticks(range(9), [str(n) for n in range(9)], fontsize=7)
         ax.set_yticks([*range(10), *range(11, 21)], [f"f={f}" for f in range(10)] * 2, fontsize=7)
@@ -100,16 +102,19 @@ def owner_map_figure(job: Job, result: Result, title: str) -> Figure:
         ax.text(-3.3, 15.5, "i=1 (carrying)", rotation=90, ha="center", va="center", fontsize=9)
     handles = [Patch(color=c, label=f"{agent_label(a)}: {share:.0f}%")
                for a, c, share in zip(job.agents, colours, result.ownership)]
+    if job.training.method in ACTION_METHODS:
+        label = f"* compromise (no agent's action): {result.compromise:.0f}%"
+        handles.append(Patch(color=COMPROMISE_COLOUR, label=label))
     handles.append(Patch(color=UNVISITED_COLOUR, label="never visited in training"))
     fig.legend(handles=handles, loc="outside lower center", ncols=min(len(handles), 4), fontsize=10,
                title=f"owner (ownership {split(list(result.ownership))} of the {_owned(result)} states with n != 9)")
-    fig.suptitle(f"{title}\nwho wins each state x = (i, n, f, p): one panel per p (predator), rows f (food), "
-                 f"columns n (nest)\ndirections {DIRECTIONS}", fontsize=11)
+    fig.suptitle(f"{title} ({job.training.method})\nwho wins each state x = (i, n, f, p): one panel per p "
+                 f"(predator), rows f (food), columns n (nest)\ndirections {DIRECTIONS}", fontsize=11)
     return fig
 
 
 def _owned(result: Result) -> int:
-    return sum(1 for o in result.owners if o >= 0)
+    return sum(1 for o in result.owners if o != -1)
 
 
 def point_label(report: dict[str, Any], row: dict[str, Any]) -> str:
