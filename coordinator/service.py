@@ -51,7 +51,7 @@ class Coordinator:
         self.inbox: queue.Queue = queue.Queue()
         self.workers: set[str] = set()
         self.configs: dict[int, SweepConfig | None] = {}
-        self.shape_jobs: dict[int, Job] = {}  # per sweep: a job its results must fit (see _job_of)
+        self.shape_jobs: dict[tuple[int, str], Job] = {}  # per sweep and method: a job its results fit (_job_of)
         self.stopping = threading.Event()
         self.ready = threading.Event()
         self.store: Store | None = None
@@ -260,18 +260,23 @@ class Coordinator:
         return {"acks": answers}
 
     def _job_of(self, job_id: int) -> Job | None:
-        """A job of the sweep of job ``job_id`` (None if there is no such job): what its result must fit.
+        """A job of the sweep and method of job ``job_id`` (None if there is no such job): what its result must fit.
 
         The jobs of a sweep differ in rewards, world, training or seed, never in
-        their agents' senses, so one parsed job per sweep serves every result.
+        their agents' senses, so one parsed job per sweep and action-selection
+        method (which sets the result's own tables and whether a state may be a
+        compromise) serves every result.
         """
-        row = self.store.db.execute("SELECT sweep_id FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        row = self.store.db.execute(
+            "SELECT sweep_id, json_extract(spec, '$.training.method') AS method FROM jobs WHERE id = ?", (job_id,)
+        ).fetchone()
         if row is None:
             return None
-        if row["sweep_id"] not in self.shape_jobs:
+        key = (row["sweep_id"], row["method"])
+        if key not in self.shape_jobs:
             spec = self.store.db.execute("SELECT spec FROM jobs WHERE id = ?", (job_id,)).fetchone()["spec"]
-            self.shape_jobs[row["sweep_id"]] = Job.from_dict(json.loads(spec))
-        return self.shape_jobs[row["sweep_id"]]
+            self.shape_jobs[key] = Job.from_dict(json.loads(spec))
+        return self.shape_jobs[key]
 
     # -- user messages ------------------------------------------------------------
 

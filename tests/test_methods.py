@@ -10,7 +10,7 @@ import pytest
 
 from wcore import codec
 from wcore.config import job_from_config
-from wcore.job import ACTION_METHODS, COMPROMISE, METHOD_TABLES, METHODS, Result, table_shape
+from wcore.job import ACTION_METHODS, COMPROMISE, METHOD_TABLES, METHODS, Job, Result, table_shape
 from wcore.rng import Rng
 from wcore.selection import RULES, Final, Rule, _negotiate_all, negotiate, reference
 from wcore.sweep import parse_sweep
@@ -18,7 +18,9 @@ from wcore.train import run_job, trace_test
 from wcore.validate import JobError
 from wcore.wlearning import Learner, Moment, Outcome
 from wcore.world import N_ACTIONS, N_FULL_STATES, Senses
+from wsweep.client import LocalService
 
+from .test_viz import make_store, wsweep
 from .test_wcore_engines import ODD_AGENTS, small
 
 COLLECTIONS = {"three agents (paper)": None, **ODD_AGENTS}
@@ -248,3 +250,52 @@ def test_cli_refuses_an_unknown_method_with_exit_2():
     run = subprocess.run(command, capture_output=True, text=True)
     assert run.returncode == 2
     assert "training.method" in run.stderr and "minimize-everything" in run.stderr
+
+
+# --- on the service: a sweep over methods runs, ranks, shows, plots and replays -------------
+
+SERVICE_CONFIG = """\
+name: methods-tiny
+kind: grid
+seed: 1
+replicates: 1
+world: {size: 10, food: 5, predators: 3}
+training: {q_steps: 3000, w_steps: 3000, test_steps: 200}
+rewards: {r1: 0, r2: 0, r3: 0.1, r4: 0, r5: 0.5, r6: 0}
+grid:
+  training.method: [w-learning, min-worst-unhappiness, monolithic-q]
+  rewards.r1: [0.3, 0.7]
+"""
+
+
+@pytest.fixture(scope="module")
+def methods_db(tmp_path_factory):
+    return make_store(tmp_path_factory.mktemp("methods"), "methods", SERVICE_CONFIG)
+
+
+def stored_ids(db, method):
+    source = LocalService(str(db))
+    try:
+        return [i for i in range(1, 7) if source.job(i)["job"]["training"]["method"] == method]
+    finally:
+        source.close()
+
+
+def test_service_sweep_over_methods(methods_db, tmp_path, capsys):
+    status, out, _ = wsweep(capsys, "results", "latest", "--db", methods_db)
+    assert status == 0
+    assert "method" in out and "min-worst-unhappiness" in out and "monolithic-q" in out
+    (mono,) = stored_ids(methods_db, "monolithic-q")[:1]
+    status, out, _ = wsweep(capsys, "show", mono, "--db", methods_db)
+    assert status == 0 and "method monolithic-q" in out and "compromise" in out and " * " in f" {out} "
+    assert "no W listing" in out
+    status, out, _ = wsweep(capsys, "show", mono, "--json", "--db", methods_db)
+    stored = Result.from_dict(json.loads(out)["result"])
+    assert [name for name, _ in stored.tables] == ["Q_mono"] and COMPROMISE in stored.owners
+    assert stored.science() == run_job(Job.from_dict(json.loads(out)["job"])).science()
+    status, _, _ = wsweep(capsys, "plot", "--result", mono, "--out", tmp_path, "--db", methods_db)
+    assert status == 0 and list(tmp_path.glob("*.png"))
+    gif = tmp_path / "mono.gif"
+    status, _, err = wsweep(capsys, "replay", mono, "--out", gif, "--steps", 30, "--db", methods_db)
+    assert status == 0, err
+    assert gif.read_bytes()[:3] == b"GIF"

@@ -9,6 +9,7 @@ from wcore.job import Agent, Job, Result, paper_collection
 from wcore.report import format_owner_map, format_summary, format_w_listing
 from wcore.train import owner_map, rates, run_job, trace_test
 from wcore.validate import JobError
+from wcore.wlearning import Outcome
 from wcore.world import World
 from wsweep.cli import main
 
@@ -34,7 +35,8 @@ def test_owners_are_the_largest_w_ties_lowest():
     job = job_from_config(TINY)
     W = [[0.0] * 20, [0.0] * 10, [0.0] * 10]
     W[1][3] = 0.5  # nest agent wins every state with n = 3
-    owners = owner_map(job, W)
+    Q = [[[0.0] * 9 for _ in w] for w in W]
+    owners = owner_map(job, Outcome(0, 0, [0] * 2000, W, Q, {}))
     for x, owner in enumerate(owners):
         n = x // 100 % 10
         assert owner == (-1 if n == 9 else 1 if n == 3 else 0)

@@ -31,17 +31,18 @@ COMPROMISE_SYMBOL = "*"
 
 
 def format_summary(job: Job, result: Result) -> str:
-    """F, P, fitness and the ownership split with the agents' names."""
+    """F, P, fitness and the ownership split with the agents' names; first the method, unless W-learning."""
     per = "per 100 test steps" if job.world.run_steps is None else "per run"
     names = "-".join(a.name for a in job.agents)
     split = "-".join(f"{share:.0f}" for share in result.ownership)
     if job.training.method in ACTION_METHODS:
         split += f" (+ {result.compromise:.0f} compromise, {COMPROMISE_SYMBOL})"
-    return (
+    method = "" if job.training.method == "w-learning" else f"method {job.training.method}\n"
+    return method + (
         f"F = {result.F:.3f}  (food delivered {per}; {result.delivered} in the test)\n"
         f"P = {result.P:.3f}  (predator encounters {per}; {result.encounters} in the test)\n"
         f"fitness = {result.fitness:.3f}  ({job.fitness.c_f:g} F - {job.fitness.c_p:g} P)\n"
-        f"method {job.training.method}; ownership {names}: {split}\n"
+        f"ownership {names}: {split}\n"
         f"seed {job.seed}, {result.engine} engine, {result.seconds:.3f} s "
         f"({result.steps_per_second / 1e6:.2f} M steps/s)"
     )

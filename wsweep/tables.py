@@ -9,8 +9,9 @@ from coordinator.report import ranked
 
 
 def split(ownership: list[float]) -> str:
-    """The paper's ownership split, e.g. ``49-35-16``."""
-    return "-".join(f"{share:.0f}" for share in ownership)
+    """The paper's ownership split, e.g. ``49-35-16``; ``23-16-4 +57*`` when a method left states to compromises."""
+    compromise = 100 - sum(ownership)  # the methods choosing actions: the states no agent owns
+    return "-".join(f"{share:.0f}" for share in ownership) + (f" +{compromise:.0f}*" if compromise > 0.5 else "")
 
 
 def _number(value: float | None, sd: float | None = None, n: int = 1, digits: int = 3) -> str:
