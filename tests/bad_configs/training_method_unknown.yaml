@@ -1,2 +1,2 @@
 # expect: training.method
-training: {method: hierarchical-q}
+training: {method: lin-hierarchy}

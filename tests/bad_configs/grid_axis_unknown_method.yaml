@@ -1,0 +1,2 @@
+# expect: grid.training.method[1]
+grid: {training.method: [w-learning, q-learning]}
