@@ -14,6 +14,7 @@ phases of the slowest.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import subprocess
@@ -111,12 +112,12 @@ def main() -> None:
     around = (seconds - loop) * 1e3
     print(f"  default job: compiled loop {loop * 1e3:.1f} ms, around it (tables, result) {around:.1f} ms")
 
-    print("the default job under each method (kernel, best of the repeats; ratio to w-learning):")
-    times = {}
-    for method in METHODS:
-        job = job_from_config({"training": {"method": method}})
-        run_job(job)
-        times[method] = best_of(args.repeat, lambda job=job: run_job(job))
+    print("the default job under each method (kernel; best of the repeats, taken in turns; ratio to w-learning):")
+    jobs = {method: job_from_config({"training": {"method": method}}) for method in METHODS}
+    times = {method: math.inf for method in METHODS}
+    for _ in range(1 + args.repeat):  # in turns, so that a noisy neighbour slows every method alike
+        for method, job in jobs.items():
+            times[method] = min(times[method], best_of(1, lambda job=job: run_job(job)))
     for method, seconds in times.items():
         print(f"  {method:24s} {seconds * 1e3:6.1f} ms  {seconds / times['w-learning']:4.2f}x")
     slowest = max(times, key=times.get)

@@ -299,3 +299,17 @@ def test_service_sweep_over_methods(methods_db, tmp_path, capsys):
     status, _, err = wsweep(capsys, "replay", mono, "--out", gif, "--steps", 30, "--db", methods_db)
     assert status == 0, err
     assert gif.read_bytes()[:3] == b"GIF"
+
+
+def test_one_agent_is_obeyed_by_every_method_of_agents():
+    """With one agent, every rule that weighs the agents' wishes reduces to obeying it: the same robot.
+
+    (Compared among the methods without draws of their own, which would shift the world's.)
+    """
+    agents = ODD_AGENTS["one agent, all senses"]
+    obeying = ("w-learning", "w-equals-q", "min-worst-unhappiness", "collective", "collective-w-learning")
+    results = {m: run_job(method_job(m, agents=agents)) for m in obeying}
+    first = results["w-learning"]
+    for method, result in results.items():
+        assert (result.Q, result.delivered, result.encounters) == (first.Q, first.delivered, first.encounters), method
+        assert result.ownership == (100.0,) and result.compromise == 0, method
