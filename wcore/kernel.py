@@ -18,12 +18,15 @@ representation differs:
   nest direction in a table by robot cell;
 - ``max_b Q(s, b)`` and its argmax are cached per state and refreshed when an
   update changes them;
-- ``y`` of one step is ``x`` of the next unless the world was laid anew.
+- ``y`` of one step is ``x`` of the next unless the world was laid anew;
+- the job's action-selection method is a code (:class:`Method`) with its own
+  table flat in ``own``; :func:`_choose` and :func:`_learn_method` hold each
+  method's rule as :mod:`wcore.selection` writes it, one branch per method.
 
 The loop reads as SPEC's step: lay the world when a run starts (:func:`_lay_world`),
-sense (:func:`_sense`), choose (the random action, or :func:`_leader`), move the world
+sense (:func:`_sense`), choose (the random action, or :func:`_choose`), move the world
 (:func:`_step_world`, SPEC 1 steps 2-7), sense ``y``, learn (:func:`_update_q`, eq. 2;
-:func:`_update_w`, eq. 3) or score the test.
+then the method's table, e.g. :func:`_update_w`, eq. 3) or score the test.
 
 Compiled with ``cache=True``: the first call in a fresh environment compiles
 (seconds), later processes load the machine code from numba's cache (next to this

@@ -10,7 +10,8 @@ keeps ``Q_i(s, a)`` and ``W_i(s)``.  A job runs three phases on one world:
   the leader ``k = argmax_i W_i(s_i)`` is obeyed.  Then for every agent i in order:
   the Q update (eq. 2) with the executed ``a_k``, and for ``i != k`` the W update
   (eq. 3) with the Q values as they stand after it.  The leader's W is never
-  updated (paper 3.3).
+  updated (paper 3.3).  (Here every agent's eq. 2 runs first, then eq. 3: the
+  same numbers, since an agent's updates read only its own tables.)
 - **Test** (``test_steps``, or ``test_runs`` whole runs in runs mode, the first
   one fresh): the leader is obeyed, nothing is learnt; food delivered and
   predator encounters are counted.
