@@ -55,9 +55,9 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, str(ROOT))
 
-from coordinator.service import parse_sweep_text  # noqa: E402
 from wcore import codec, ga  # noqa: E402
 from wcore.job import Result  # noqa: E402
+from wcore.sweep import parse_sweep_text  # noqa: E402
 from wcore.train import run_job  # noqa: E402
 
 #: Jobs of about a third of a second: long enough to be killed mid-job, short enough for a test.

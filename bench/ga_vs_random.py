@@ -23,9 +23,9 @@ import tempfile
 
 import numpy as np
 
-from coordinator.service import parse_sweep_text
 from coordinator.store import Store
 from wcore import ga
+from wcore.sweep import parse_sweep_text
 from wcore.train import run_job
 
 #: Replicates never seen by the search, to check a winner on fresh seeds.

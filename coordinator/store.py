@@ -21,7 +21,9 @@ from dataclasses import dataclass
 from typing import Any
 from urllib.request import pathname2url
 
-from coordinator.lifecycle import Ack, JobState, Outcome, compute_backoff
+from coordinator.lifecycle import AttemptState, JobState, SweepState
+from wire.backoff import compute_backoff
+from wire.protocol import Ack, Outcome
 
 #: Numbered schema migrations; the store's version is the number of those applied.
 MIGRATIONS: tuple[str, ...] = (
@@ -65,7 +67,7 @@ MIGRATIONS: tuple[str, ...] = (
         worker    TEXT NOT NULL,
         started   REAL NOT NULL,
         ended     REAL,
-        outcome   TEXT NOT NULL,            -- coordinator.lifecycle.Outcome
+        outcome   TEXT NOT NULL,            -- coordinator.lifecycle.AttemptState
         error     TEXT
     );
     CREATE INDEX attempts_job ON attempts (job_id);
@@ -103,6 +105,9 @@ MIGRATIONS: tuple[str, ...] = (
     """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
+
+#: The states of a job not yet ended.
+OPEN = (JobState.QUEUED, JobState.LEASED)
 
 
 class StoreError(RuntimeError):
@@ -253,7 +258,7 @@ class Store:
         cur = self.db.execute(
             "INSERT INTO sweeps (name, kind, config, source, state, total, created, materialized)"
             " VALUES (?,?,?,?,?,?,?,?)",
-            (name, kind, json.dumps(config), source, "running", total, now, materialized),
+            (name, kind, json.dumps(config), source, SweepState.RUNNING, total, now, materialized),
         )
         return cur.lastrowid
 
@@ -263,7 +268,7 @@ class Store:
 
     def queued_jobs(self) -> int:
         """Jobs waiting in the queue, all sweeps together."""
-        return self.db.execute("SELECT COUNT(*) FROM jobs WHERE state = 'queued'").fetchone()[0]
+        return self.db.execute("SELECT COUNT(*) FROM jobs WHERE state = ?", (JobState.QUEUED,)).fetchone()[0]
 
     def insert_jobs(self, sweep_id: int, jobs: Iterable[NewJob], max_attempts: int, now: float) -> None:
         """Inside a transaction: queue new jobs."""
@@ -272,7 +277,7 @@ class Store:
             " VALUES (?,?,?,?,?,?,?,?,?)",
             (
                 (sweep_id, j.generation, j.point, j.replicate, json.dumps(j.params), json.dumps(j.spec),
-                 JobState.QUEUED.value, max_attempts, now)
+                 JobState.QUEUED, max_attempts, now)
                 for j in jobs
             ),
         )
@@ -287,7 +292,7 @@ class Store:
         return self.db.execute("SELECT * FROM sweeps ORDER BY id").fetchall()
 
     def running_sweeps(self) -> list[sqlite3.Row]:
-        return self.db.execute("SELECT * FROM sweeps WHERE state = 'running' ORDER BY id").fetchall()
+        return self.db.execute("SELECT * FROM sweeps WHERE state = ? ORDER BY id", (SweepState.RUNNING,)).fetchall()
 
     def counts(self, sweep_id: int) -> dict[str, int]:
         """Jobs of a sweep by state, every state present."""
@@ -299,18 +304,18 @@ class Store:
     def open_jobs(self, sweep_id: int) -> int:
         """Jobs of a sweep still queued or leased."""
         return self.db.execute(
-            "SELECT COUNT(*) FROM jobs WHERE sweep_id = ? AND state IN ('queued', 'leased')", (sweep_id,)
+            "SELECT COUNT(*) FROM jobs WHERE sweep_id = ? AND state IN (?, ?)", (sweep_id, *OPEN)
         ).fetchone()[0]
 
     def finish_sweep(self, sweep_id: int, now: float) -> None:
         """Inside a transaction: mark a sweep done."""
-        self.db.execute("UPDATE sweeps SET state = 'done', finished = ? WHERE id = ? AND state = 'running'",
-                        (now, sweep_id))
+        self.db.execute("UPDATE sweeps SET state = ?, finished = ? WHERE id = ? AND state = ?",
+                        (SweepState.DONE, now, sweep_id, SweepState.RUNNING))
 
     def failed_jobs(self, sweep_id: int, limit: int = 20) -> list[sqlite3.Row]:
         return self.db.execute(
-            "SELECT id, params, attempts, error FROM jobs WHERE sweep_id = ? AND state = 'failed' ORDER BY id LIMIT ?",
-            (sweep_id, limit),
+            "SELECT id, params, attempts, error FROM jobs WHERE sweep_id = ? AND state = ? ORDER BY id LIMIT ?",
+            (sweep_id, JobState.FAILED, limit),
         ).fetchall()
 
     # -- leases -----------------------------------------------------------------
@@ -320,18 +325,18 @@ class Store:
         now = time.time() if now is None else now
         with self.transaction() as db:
             rows = db.execute(
-                "SELECT id, sweep_id, spec FROM jobs WHERE state = 'queued' AND not_before <= ? ORDER BY id LIMIT ?",
-                (now, n),
+                "SELECT id, sweep_id, spec FROM jobs WHERE state = ? AND not_before <= ? ORDER BY id LIMIT ?",
+                (JobState.QUEUED, now, n),
             ).fetchall()
             leases = [Lease(uuid.uuid4().hex, row["id"], row["sweep_id"], row["spec"]) for row in rows]
             db.executemany(
-                "UPDATE jobs SET state = 'leased', lease = ?, worker = ?, deadline = ?, attempts = attempts + 1,"
+                "UPDATE jobs SET state = ?, lease = ?, worker = ?, deadline = ?, attempts = attempts + 1,"
                 " updated = ? WHERE id = ?",
-                ((lease.lease, worker, now + lease_seconds, now, lease.job_id) for lease in leases),
+                ((JobState.LEASED, lease.lease, worker, now + lease_seconds, now, lease.job_id) for lease in leases),
             )
             db.executemany(
                 "INSERT INTO attempts (lease, job_id, worker, started, outcome) VALUES (?,?,?,?,?)",
-                ((lease.lease, lease.job_id, worker, now, Outcome.RUNNING.value) for lease in leases),
+                ((lease.lease, lease.job_id, worker, now, AttemptState.RUNNING.value) for lease in leases),
             )
         return leases
 
@@ -342,16 +347,21 @@ class Store:
         with self.transaction() as db:
             for lease in leases:
                 cur = db.execute(
-                    "UPDATE jobs SET deadline = ? WHERE lease = ? AND worker = ? AND state = 'leased'",
-                    (now + lease_seconds, lease, worker),
+                    "UPDATE jobs SET deadline = ? WHERE lease = ? AND worker = ? AND state = ?",
+                    (now + lease_seconds, lease, worker, JobState.LEASED),
                 )
                 if cur.rowcount == 0:
                     lost.append(lease)
         return lost
 
+    def resume_leases(self, deadline: float) -> int:
+        """On a coordinator's start: every lease found gets ``deadline`` to be renewed; returns how many."""
+        with self.transaction() as db:
+            return db.execute("UPDATE jobs SET deadline = ? WHERE state = ?", (deadline, JobState.LEASED)).rowcount
+
     def next_ready_time(self) -> float | None:
         """When the next queued job becomes ready (its backoff ends), if any is queued."""
-        row = self.db.execute("SELECT MIN(not_before) FROM jobs WHERE state = 'queued'").fetchone()
+        row = self.db.execute("SELECT MIN(not_before) FROM jobs WHERE state = ?", (JobState.QUEUED,)).fetchone()
         return row[0]
 
     def release(self, worker: str, leases: list[str], now: float | None = None) -> int:
@@ -361,13 +371,13 @@ class Store:
         with self.transaction() as db:
             for lease in leases:
                 cur = db.execute(
-                    "UPDATE jobs SET state = 'queued', lease = NULL, worker = NULL, deadline = NULL,"
-                    " attempts = attempts - 1, updated = ? WHERE lease = ? AND worker = ? AND state = 'leased'",
-                    (now, lease, worker),
+                    "UPDATE jobs SET state = ?, lease = NULL, worker = NULL, deadline = NULL,"
+                    " attempts = attempts - 1, updated = ? WHERE lease = ? AND worker = ? AND state = ?",
+                    (JobState.QUEUED, now, lease, worker, JobState.LEASED),
                 )
                 if cur.rowcount:
                     released += 1
-                    self._end_attempt(lease, Outcome.RELEASED, None, now)
+                    self._end_attempt(lease, AttemptState.RELEASED, None, now)
         return released
 
     def lapse(self, *, worker: str | None = None, expired_before: float | None = None,
@@ -377,45 +387,41 @@ class Store:
         Returns the ids of the jobs affected.  Each takes the same path as a job that raised.
         """
         now = time.time() if now is None else now
-        if worker is not None:
-            rows = self.db.execute(
-                "SELECT id, lease FROM jobs WHERE state = 'leased' AND worker = ?", (worker,)
-            ).fetchall()
-        else:
-            rows = self.db.execute(
-                "SELECT id, lease FROM jobs WHERE state = 'leased' AND deadline < ?", (expired_before,)
-            ).fetchall()
-        if not rows:
-            return []
-        with self.transaction():
+        with self.transaction() as db:
+            if worker is not None:
+                rows = db.execute("SELECT id, lease FROM jobs WHERE state = ? AND worker = ?",
+                                  (JobState.LEASED, worker)).fetchall()
+            else:
+                rows = db.execute("SELECT id, lease FROM jobs WHERE state = ? AND deadline < ?",
+                                  (JobState.LEASED, expired_before)).fetchall()
             for row in rows:
-                self._fail_attempt(row["id"], row["lease"], Outcome.LAPSED, reason, now)
+                self._fail_attempt(row["id"], row["lease"], AttemptState.LAPSED, reason, now)
         return [row["id"] for row in rows]
 
     # -- outcomes -----------------------------------------------------------------
 
-    def record_outcomes(self, worker: str, outcomes: list[dict[str, Any]], now: float | None = None) -> list[Ack]:
+    def record_outcomes(self, worker: str, outcomes: list[Outcome], now: float | None = None) -> list[Ack]:
         """Store a batch of a worker's outcomes in one transaction; one Ack per outcome.
 
-        An outcome is ``{lease, job_id, result: {...} | error: str}`` (already
-        validated).  A result is stored only under its job's current lease, so a
-        job never has two results; anything else is counted and ignored.
+        Each outcome's result (if any) was already checked against its job.  A
+        result is stored only under its job's current lease, so a job never has
+        two results; anything else is counted and ignored.
         """
         now = time.time() if now is None else now
         acks = []
         with self.transaction() as db:
             for outcome in outcomes:
-                lease, job_id = outcome["lease"], outcome["job_id"]
+                lease, job_id = outcome.lease, outcome.job_id
                 attempt = db.execute("SELECT job_id, worker FROM attempts WHERE lease = ?", (lease,)).fetchone()
                 job = db.execute("SELECT state, lease, sweep_id FROM jobs WHERE id = ?", (job_id,)).fetchone()
                 if attempt is None or job is None or attempt["job_id"] != job_id or attempt["worker"] != worker:
                     ack = Ack.REJECTED
-                elif job["state"] == JobState.DONE.value:
+                elif job["state"] == JobState.DONE:
                     ack = Ack.DUPLICATE
                 elif job["lease"] != lease:
                     ack = Ack.LATE
-                elif "result" in outcome:
-                    result = outcome["result"]
+                elif outcome.result is not None:
+                    result = outcome.result
                     db.execute(
                         "INSERT INTO results (job_id, sweep_id, F, P, fitness, ownership, body, worker, stored)"
                         " VALUES (?,?,?,?,?,?,?,?,?)",
@@ -423,37 +429,37 @@ class Store:
                          json.dumps(result["ownership"]), json.dumps(result), worker, now),
                     )
                     db.execute(
-                        "UPDATE jobs SET state = 'done', lease = NULL, deadline = NULL, error = NULL, updated = ?"
+                        "UPDATE jobs SET state = ?, lease = NULL, deadline = NULL, error = NULL, updated = ?"
                         " WHERE id = ?",
-                        (now, job_id),
+                        (JobState.DONE, now, job_id),
                     )
-                    self._end_attempt(lease, Outcome.STORED, None, now)
+                    self._end_attempt(lease, AttemptState.STORED, None, now)
                     ack = Ack.STORED
                 else:
-                    self._fail_attempt(job_id, lease, Outcome.ERROR, outcome["error"], now)
+                    self._fail_attempt(job_id, lease, AttemptState.ERROR, outcome.error, now)
                     ack = Ack.RECORDED
                 if ack in (Ack.REJECTED, Ack.DUPLICATE, Ack.LATE):
                     self._count(f"{ack.value}_outcomes")
                 acks.append(ack)
         return acks
 
-    def _fail_attempt(self, job_id: int, lease: str, outcome: Outcome, error: str, now: float) -> None:
+    def _fail_attempt(self, job_id: int, lease: str, outcome: AttemptState, error: str, now: float) -> None:
         """A failed attempt (inside a transaction): back to the queue after a backoff, or failed."""
         row = self.db.execute("SELECT attempts, max_attempts FROM jobs WHERE id = ?", (job_id,)).fetchone()
         if row["attempts"] >= row["max_attempts"]:
             self.db.execute(
-                "UPDATE jobs SET state = 'failed', lease = NULL, deadline = NULL, error = ?, updated = ? WHERE id = ?",
-                (error, now, job_id),
+                "UPDATE jobs SET state = ?, lease = NULL, deadline = NULL, error = ?, updated = ? WHERE id = ?",
+                (JobState.FAILED, error, now, job_id),
             )
         else:
             self.db.execute(
-                "UPDATE jobs SET state = 'queued', lease = NULL, worker = NULL, deadline = NULL, error = ?,"
+                "UPDATE jobs SET state = ?, lease = NULL, worker = NULL, deadline = NULL, error = ?,"
                 " not_before = ?, updated = ? WHERE id = ?",
-                (error, now + compute_backoff(row["attempts"]), now, job_id),
+                (JobState.QUEUED, error, now + compute_backoff(row["attempts"]), now, job_id),
             )
         self._end_attempt(lease, outcome, error, now)
 
-    def _end_attempt(self, lease: str, outcome: Outcome, error: str | None, now: float) -> None:
+    def _end_attempt(self, lease: str, outcome: AttemptState, error: str | None, now: float) -> None:
         self.db.execute(
             "UPDATE attempts SET outcome = ?, error = ?, ended = ? WHERE lease = ?", (outcome.value, error, now, lease)
         )
@@ -484,6 +490,15 @@ class Store:
             " FROM results r JOIN jobs j ON j.id = r.job_id WHERE r.sweep_id = ? ORDER BY j.point, j.replicate",
             (sweep_id,),
         ).fetchall()
+
+    def job_sweep(self, job_id: int) -> int | None:
+        """The sweep a job belongs to, or None if there is no such job."""
+        row = self.db.execute("SELECT sweep_id FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        return None if row is None else row[0]
+
+    def job_spec(self, job_id: int) -> dict[str, Any]:
+        """A job's spec (the wcore Job as plain data)."""
+        return json.loads(self.db.execute("SELECT spec FROM jobs WHERE id = ?", (job_id,)).fetchone()[0])
 
     def job_detail(self, job_id: int) -> sqlite3.Row | None:
         return self.db.execute(
@@ -529,8 +544,8 @@ class Store:
         marks = ",".join("?" * len(points))
         return self.db.execute(
             f"SELECT COUNT(DISTINCT point) FROM jobs WHERE sweep_id = ? AND point IN ({marks})"
-            " AND state IN ('queued', 'leased')",
-            (sweep_id, *points),
+            " AND state IN (?, ?)",
+            (sweep_id, *points, *OPEN),
         ).fetchone()[0]
 
     def point_fitness(self, sweep_id: int) -> dict[int, list[float]]:
@@ -543,6 +558,55 @@ class Store:
         ):
             fitness.setdefault(point, []).append(value)
         return fitness
+
+
+    # -- inspection: what tests, benchmarks and operators read ---------------------------
+
+    def jobs_with_results(self, sweep_id: int) -> list[sqlite3.Row]:
+        """Every job of a sweep with its result, if any: ``id, state, spec, attempts, worker, deadline``
+        and ``body, result_worker, stored`` (NULL without a result)."""
+        return self.db.execute(
+            "SELECT j.id, j.state, j.spec, j.attempts, j.worker, j.deadline, r.body, r.worker AS result_worker,"
+            " r.stored FROM jobs j LEFT JOIN results r ON r.job_id = j.id WHERE j.sweep_id = ? ORDER BY j.id",
+            (sweep_id,),
+        ).fetchall()
+
+    def results_per_job(self, sweep_id: int) -> dict[int, int]:
+        """How many results each job of a sweep has (one, always: a check of the store's promise)."""
+        return dict(self.db.execute(
+            "SELECT job_id, COUNT(*) FROM results WHERE sweep_id = ? GROUP BY job_id", (sweep_id,)
+        ).fetchall())
+
+    def attempts(self, job_id: int | None = None) -> list[sqlite3.Row]:
+        """Attempts (leases) in the order they started: of one job, or of all."""
+        if job_id is None:
+            return self.db.execute("SELECT * FROM attempts ORDER BY started, rowid").fetchall()
+        return self.db.execute("SELECT * FROM attempts WHERE job_id = ? ORDER BY started, rowid",
+                               (job_id,)).fetchall()
+
+    def renewed_leases(self, beyond: float, worker: str | None = None) -> list[int]:
+        """Jobs whose current lease was renewed past ``beyond`` seconds after it started
+        (their worker surely holds them); of one worker, or of any."""
+        return [row[0] for row in self.db.execute(
+            "SELECT j.id FROM jobs j JOIN attempts a ON a.lease = j.lease WHERE j.state = ?"
+            " AND j.deadline > a.started + ? AND (? IS NULL OR j.worker = ?) ORDER BY j.id",
+            (JobState.LEASED, beyond, worker, worker),
+        )]
+
+    def lease_holders(self) -> set[str]:
+        """The workers holding leases now."""
+        return {row[0] for row in self.db.execute("SELECT DISTINCT worker FROM jobs WHERE state = ?",
+                                                  (JobState.LEASED,))}
+
+    def first_lease_time(self, sweep_id: int) -> float | None:
+        """When the sweep's first job was first leased."""
+        return self.db.execute("SELECT MIN(a.started) FROM attempts a JOIN jobs j ON j.id = a.job_id"
+                               " WHERE j.sweep_id = ?", (sweep_id,)).fetchone()[0]
+
+    def snapshot(self) -> dict[str, list[tuple]]:
+        """Every row of every table but the counters, in insertion order: to check that nothing changed."""
+        return {table: [tuple(row) for row in self.db.execute(f"SELECT * FROM {table} ORDER BY rowid")]
+                for table in ("sweeps", "jobs", "attempts", "results", "generations")}
 
 
 def _explain(exc: sqlite3.DatabaseError) -> str:

@@ -18,8 +18,8 @@ import zenoh
 
 from wcore.job import Job, Result
 from wcore.train import run_job
+from wire.zconf import ZenohOptions
 from worker.loop import Worker
-from wsweep.zconf import ZenohOptions
 
 
 class PoisonedJobError(RuntimeError):

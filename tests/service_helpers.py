@@ -17,8 +17,8 @@ from typing import Any
 
 import zenoh
 
+from wire.zconf import ZenohOptions
 from wsweep.client import RemoteService
-from wsweep.zconf import ZenohOptions
 
 ROOT = Path(__file__).resolve().parent.parent
 

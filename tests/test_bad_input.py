@@ -29,7 +29,7 @@ import zenoh
 from tests.service_helpers import ROOT, Cluster
 from wcore.config import MAX_CONFIG_TEXT, load_yaml
 from wcore.validate import JobError
-from wsweep import protocol as p
+from wire import protocol as p
 from wsweep.cli import main
 
 CORPUS_DIR = Path(__file__).parent / "bad_configs"

@@ -4,10 +4,10 @@ import json
 import signal
 import statistics
 
-from coordinator.service import parse_sweep_text
 from coordinator.store import Store
 from tests.service_helpers import Cluster, wait_for, wsweep
 from wcore import ga
+from wcore.sweep import parse_sweep_text
 from wcore.train import run_job
 
 

@@ -24,7 +24,7 @@ import pytest
 import zenoh
 
 from tests.service_helpers import Cluster, tiny_grid, wait_for
-from wsweep import protocol as p
+from wire import protocol as p
 
 KEYS = (p.KEY_LEASE, p.KEY_RENEW, p.KEY_RESULT, p.KEY_RELEASE, p.KEY_SUBMIT, p.KEY_STATUS, p.KEY_RESULTS, p.KEY_JOB)
 TABLES = ("sweeps", "jobs", "attempts", "results", "generations")

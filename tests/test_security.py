@@ -25,9 +25,9 @@ import zenoh
 from coordinator.store import Store
 from tests.certs import OPENSSL, Identity, make_ca, make_leaf
 from tests.service_helpers import ROOT, Cluster, tiny_grid, wait_for, wsweep
-from wsweep import protocol as p
+from wire import protocol as p
+from wire.zconf import ZenohOptions
 from wsweep.client import RemoteService, ServiceError, connect
-from wsweep.zconf import ZenohOptions
 
 pytestmark = pytest.mark.skipif(OPENSSL is None, reason="the openssl command is needed to make test certificates")
 

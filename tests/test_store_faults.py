@@ -33,10 +33,11 @@ from pathlib import Path
 import pytest
 
 from coordinator import store as store_module
-from coordinator.service import parse_sweep_text, submit_sweep
+from coordinator.service import submit_sweep
 from coordinator.store import MIGRATIONS, SCHEMA_VERSION, Store, StoreError
 from tests.service_helpers import ROOT, Cluster, free_port, tiny_grid, wait_for
-from wsweep import protocol as p
+from wcore.sweep import parse_sweep_text
+from wire import protocol as p
 from wsweep.cli import main
 
 #: The store's busy timeout: how long a writer waits for another process's lock.

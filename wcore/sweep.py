@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from wcore.config import JOB_KEYS, job_from_config, used_reward_params
+from wcore.config import JOB_KEYS, apply_overrides, job_from_config, load_yaml, used_reward_params
 from wcore.job import MAX_SEED, Job
 from wcore.validate import JobError, as_mapping, check_int
 
@@ -90,6 +90,17 @@ class SweepConfig:
         else:
             d["ga"] = self.ga.to_dict()
         return d
+
+
+def parse_sweep_text(text: str, source: str, overrides: list[str]) -> SweepConfig:
+    """Parse and validate a sweep config's YAML text with ``--set`` overrides."""
+    data = load_yaml(text, source)
+    if data is None:
+        raise JobError(source, "is empty: a sweep config is a mapping of keys to values")
+    if not isinstance(data, dict):
+        raise JobError(source, f"must be a mapping of keys to values, got a {type(data).__name__}")
+    stem = source.rsplit("/", 1)[-1].removesuffix(".yaml").removesuffix(".yml")
+    return parse_sweep(apply_overrides(data, overrides), default_name=stem or "sweep")
 
 
 @functools.lru_cache(maxsize=4096)

@@ -21,7 +21,6 @@ Time is injectable for tests (``clock``).
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import socket
@@ -38,7 +37,8 @@ import zenoh
 
 from wcore import codec
 from wcore.job import Job, Result
-from wsweep import protocol as p
+from wire import protocol as p
+from wire.backoff import compute_backoff
 
 log = logging.getLogger("wsweep.worker")
 
@@ -49,19 +49,22 @@ BATCH_SECONDS = 0.1
 SEND_WAIT = 0.05
 #: How long a query to the coordinator may take before it counts as unanswered.
 QUERY_TIMEOUT = 10.0
+#: The lease length assumed until the coordinator's first lease reply says it.
+DEFAULT_LEASE_SECONDS = 30.0
+#: Leases are renewed this many times per lease.
+RENEWALS_PER_LEASE = 3
+#: How often an idle worker asks for work when no wake-up comes, and the longest it sleeps.
+POLL_SECONDS = 1.0
+#: How long the main thread waits for a lease before it checks whether to stop.
+IDLE_WAIT = 0.5
+#: After the main thread stops, unacknowledged outcomes are re-sent this many seconds more.
+GIVE_UP_SECONDS = 10.0
+#: Re-sending outcomes the coordinator did not acknowledge backs off from 0.2 s to 5 s.
+SEND_BACKOFF = {"base": 0.2, "factor": 2.0, "cap": 5.0}
 
 
 def new_worker_id() -> str:
     return f"{socket.gethostname()[:40]}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
-
-
-@dataclass
-class Held:
-    """A leased job in hand."""
-
-    lease: str
-    job_id: int
-    spec: Any
 
 
 @dataclass
@@ -90,23 +93,23 @@ class Worker:
         self.max_jobs = max_jobs
         self.idle_exit = idle_exit
         self.clock = clock
-        self.lease_seconds = 30.0
+        self.lease_seconds = DEFAULT_LEASE_SECONDS
         self.stats = Stats()
         self.stopping = threading.Event()
         self.done = threading.Event()  # the main thread has stopped computing
         # Shared between the threads, under self.cond:
         self.cond = threading.Condition()
-        self.ready: deque[Held] = deque()  # leased, not started
-        self.running: Held | None = None
-        self.outbox: list[dict[str, Any]] = []  # outcomes not yet acknowledged
+        self.ready: deque[p.Grant] = deque()  # leased, not started
+        self.running: p.Grant | None = None
+        self.outbox: list[p.Outcome] = []  # outcomes not yet acknowledged
         self.wanted = True  # the main thread is waiting for work
         self._idle_since = clock()
         self._next_poll = 0.0
         self._next_send = 0.0
-        self._next_renew = clock() + self.lease_seconds / 3
-        self._give_up_at = float("inf")  # set when the main thread stops: outcomes are sent 10 s more
+        self._next_renew = clock() + self.lease_seconds / RENEWALS_PER_LEASE
+        self._give_up_at = float("inf")  # set when the main thread stops (GIVE_UP_SECONDS)
         self._outbox_since = 0.0  # when the oldest outcome in the outbox was added
-        self._send_backoff = 0.0
+        self._send_failures = 0  # sends in a row that got no acknowledgement
         self._reported_unreachable = False
 
     # -- lifecycle ----------------------------------------------------------------
@@ -121,7 +124,7 @@ class Worker:
             while self.step():
                 pass
         finally:
-            self._give_up_at = self.clock() + 10.0
+            self._give_up_at = self.clock() + GIVE_UP_SECONDS
             self.done.set()
             self._wake()
             courier.join()
@@ -149,7 +152,7 @@ class Worker:
             if not self.ready:
                 self.wanted = True
                 self.cond.notify_all()
-                self.cond.wait(0.5)
+                self.cond.wait(IDLE_WAIT)
             if not self.ready or self.stopping.is_set():
                 idle = self.clock() - self._idle_since
                 return self.idle_exit is None or idle < self.idle_exit or bool(self.outbox)
@@ -166,16 +169,16 @@ class Worker:
             self.cond.notify_all()
         return True
 
-    def _execute(self, held: Held) -> dict[str, Any]:
+    def _execute(self, grant: p.Grant) -> p.Outcome:
         started = time.perf_counter()
         try:
-            result = self.run_job(Job.from_dict(held.spec))
-            outcome = {"lease": held.lease, "job_id": held.job_id, "result": codec.to_wire(result)}
+            result = self.run_job(Job.from_dict(grant.job))
+            outcome = p.Outcome(grant.lease, grant.job_id, result=codec.to_wire(result))
             self.stats.done += 1
         except Exception:
             error = traceback.format_exc()[-p.MAX_ERROR_TEXT:]
-            log.warning("job %d failed: %s", held.job_id, error.strip().splitlines()[-1])
-            outcome = {"lease": held.lease, "job_id": held.job_id, "error": error}
+            log.warning("job %d failed: %s", grant.job_id, error.strip().splitlines()[-1])
+            outcome = p.Outcome(grant.lease, grant.job_id, error=error)
             self.stats.failed += 1
         self.stats.job_seconds += time.perf_counter() - started
         return outcome
@@ -204,14 +207,14 @@ class Worker:
                 renew = self._held_leases()
             if renew:
                 self._renew(renew)
-            self._next_renew = now + self.lease_seconds / 3
+            self._next_renew = now + self.lease_seconds / RENEWALS_PER_LEASE
         with self.cond:
             now = self.clock()
             if self.done.is_set() and (not self.outbox or now > self._give_up_at):
                 return False
             if self._send_due(now) or self._need_jobs(now):
                 return True
-            deadlines = [self._next_renew if renew else now + 1.0, now + 1.0]
+            deadlines = [self._next_renew if renew else now + POLL_SECONDS, now + POLL_SECONDS]
             if self.outbox:
                 deadlines.append(max(self._next_send, self._outbox_since + SEND_WAIT))
             if not self.ready:
@@ -223,7 +226,7 @@ class Worker:
         """(Under self.cond.) Leases to renew: ready, running, and those whose outcome is not yet
         acknowledged — a lease is ours until then."""
         running = [self.running.lease] if self.running else []
-        return [h.lease for h in self.ready] + running + [o["lease"] for o in self.outbox]
+        return [g.lease for g in self.ready] + running + [o.lease for o in self.outbox]
 
     def _batch(self) -> int:
         """Jobs in a batch: about BATCH_SECONDS of work (one until a job has been timed)."""
@@ -252,68 +255,70 @@ class Worker:
         return (2 * len(self.outbox) >= self._batch() or now - self._outbox_since >= SEND_WAIT
                 or not self.ready or self.stopping.is_set() or self.done.is_set())
 
-    def _query(self, key: str, message: dict[str, Any]) -> dict[str, Any] | None:
-        """One request to the coordinator: its reply, or None if none came (coordinator away)."""
-        replies = self.session.get(
-            key, payload=p.encode(message), congestion_control=zenoh.CongestionControl.BLOCK,
-            timeout=QUERY_TIMEOUT,
-        )
-        for reply in replies:
-            if reply.ok is not None:
-                if self._reported_unreachable:
-                    log.info("the coordinator answers again")
-                    self._send_backoff, self._next_send = 0.0, 0.0  # send what waits now, not after a backoff
-                self._reported_unreachable = False
-                return json.loads(reply.ok.payload.to_bytes())
-            log.error("coordinator refused %s: %s", key, reply.err.payload.to_string())
-            return {}
-        if not self._reported_unreachable:
-            log.warning("no coordinator answers on %s; retrying", key)
-            self._reported_unreachable = True
-        return None
+    def _query(self, key: str, request: p.Message, reply_type: type[p.Message]) -> Any:
+        """One request to the coordinator: its decoded reply, or None if none came (coordinator
+        away), it was refused, or it was malformed — the courier survives any reply."""
+        answer = p.ask(self.session, key, request.encode(), QUERY_TIMEOUT)
+        if answer is None:
+            if not self._reported_unreachable:
+                log.warning("no coordinator answers on %s; retrying", key)
+                self._reported_unreachable = True
+            return None
+        if self._reported_unreachable:
+            log.info("the coordinator answers again")
+            self._send_failures, self._next_send = 0, 0.0  # send what waits now, not after a backoff
+            self._reported_unreachable = False
+        if answer.error is not None:
+            log.error("coordinator refused %s: %.500s", key, answer.error)
+            return None
+        try:
+            return reply_type.decode(answer.ok)
+        except p.ProtocolError as exc:
+            log.error("malformed reply on %s: %s", key, exc)
+            return None
 
     def _lease(self) -> None:
         with self.cond:
             want = self._room()
-        reply = self._query(p.KEY_LEASE, {"worker": self.id, "max": want})
+        reply = self._query(p.KEY_LEASE, p.LeaseRequest(self.id, want), p.LeaseReply)
         with self.cond:
-            if not reply:
-                self._next_poll = self.clock() + 1.0
+            if reply is None:
+                self._next_poll = self.clock() + POLL_SECONDS
                 return
-            self.lease_seconds = float(reply.get("lease_seconds", self.lease_seconds))
+            self.lease_seconds = reply.lease_seconds
             # The first renewal was planned from the default lease: renew in time for this one.
-            self._next_renew = min(self._next_renew, self.clock() + self.lease_seconds / 3)
-            self.ready.extend(Held(item["lease"], item["job_id"], item["job"]) for item in reply["leases"])
-            if not reply["leases"]:
-                self._next_poll = self.clock() + float(reply.get("retry_after", 1.0))
+            self._next_renew = min(self._next_renew, self.clock() + self.lease_seconds / RENEWALS_PER_LEASE)
+            self.ready.extend(reply.grants)
+            if not reply.grants:
+                self._next_poll = self.clock() + reply.retry_after
             self.cond.notify_all()
 
-    def _send(self, batch: list[dict[str, Any]]) -> None:
-        reply = self._query(p.KEY_RESULT, {"worker": self.id, "outcomes": batch})
+    def _send(self, batch: list[p.Outcome]) -> None:
+        reply = self._query(p.KEY_RESULT, p.ResultRequest(self.id, tuple(batch)), p.ResultReply)
         with self.cond:
-            if reply is None or "acks" not in reply:
-                self._send_backoff = min(5.0, max(0.2, self._send_backoff * 2))
-                self._next_send = self.clock() + self._send_backoff
+            if reply is None:
+                self._send_failures += 1
+                self._next_send = self.clock() + compute_backoff(self._send_failures, **SEND_BACKOFF)
                 return
-            self._send_backoff = 0.0
-            for ack in reply["acks"]:
-                self.stats.acks[ack["status"]] = self.stats.acks.get(ack["status"], 0) + 1
+            self._send_failures = 0
+            for ack in reply.acks:
+                self.stats.acks[ack.status.value] = self.stats.acks.get(ack.status.value, 0) + 1
             del self.outbox[: len(batch)]
 
     def _renew(self, leases: list[str]) -> None:
-        reply = self._query(p.KEY_RENEW, {"worker": self.id, "leases": leases[: p.MAX_BATCH]})
-        lost = set(reply.get("lost", [])) if reply else set()
+        reply = self._query(p.KEY_RENEW, p.RenewRequest(self.id, tuple(leases[: p.MAX_BATCH])), p.RenewReply)
+        lost = set(reply.lost) if reply is not None else set()
         if lost:
             log.warning("%d lease(s) no longer ours; dropping the unstarted ones", len(lost))
             with self.cond:
-                self.ready = deque(h for h in self.ready if h.lease not in lost)
+                self.ready = deque(g for g in self.ready if g.lease not in lost)
 
     def _hand_back(self) -> None:
         """Leases not started go back to the queue at once (not after a lease timeout)."""
         with self.cond:
-            unstarted = [h.lease for h in self.ready]
+            unstarted = [g.lease for g in self.ready]
             self.ready.clear()
         if unstarted:
-            self._query(p.KEY_RELEASE, {"worker": self.id, "leases": unstarted})
+            self._query(p.KEY_RELEASE, p.ReleaseRequest(self.id, tuple(unstarted)), p.ReleaseReply)
         if self.outbox:
             log.warning("%d outcome(s) not acknowledged; their jobs will be re-leased", len(self.outbox))

@@ -20,8 +20,9 @@ from dataclasses import dataclass
 
 import zenoh
 
+from wire.backoff import compute_backoff
+from wire.zconf import ZenohOptions
 from worker.loop import Stats, Worker
-from wsweep.zconf import ZenohOptions
 
 log = logging.getLogger("wsweep.worker")
 
@@ -88,7 +89,7 @@ def run_pool(settings: WorkerSettings, procs: int) -> int:
             if child.exitcode not in (None, 0) and not stopping.is_set() and settings.idle_exit is None:
                 restarts += 1
                 log.warning("worker process %d exited with %s; starting another", child.pid, child.exitcode)
-                time.sleep(min(5.0, 0.5 * restarts))
+                time.sleep(compute_backoff(restarts, cap=5.0))
                 children[k] = start()
     return 0 if all(child.exitcode == 0 for child in children) else 1
 

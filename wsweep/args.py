@@ -7,8 +7,8 @@ import logging
 from contextlib import contextmanager
 from typing import Any
 
+from wire.zconf import add_zenoh_arguments, options_from_args
 from wsweep.client import LocalService, RemoteService, connect
-from wsweep.zconf import add_zenoh_arguments, options_from_args
 
 
 def add_overrides(parser: argparse.ArgumentParser) -> None:

@@ -2,23 +2,21 @@
 
 :class:`RemoteService` asks a coordinator; :class:`LocalService` reads a store
 file directly (read-only).  Both answer with the same documents, built by the
-same functions (:mod:`coordinator.report`), so ``results --connect`` and
+same functions (:mod:`coordinator.documents`), so ``results --connect`` and
 ``results --db`` print the same thing.
 """
 
 from __future__ import annotations
 
-import json
 from typing import Any
 
 import zenoh
 
-from coordinator.report import sweep_report
-from coordinator.service import job_document, status_document
+from coordinator.documents import job_document, status_document, sweep_report
 from coordinator.store import Store
 from wcore.validate import JobError
-from wsweep import protocol as p
-from wsweep.zconf import ZenohOptions
+from wire import protocol as p
+from wire.zconf import ZenohOptions
 
 #: How long a user's request may wait for the coordinator.
 TIMEOUT = 30.0
@@ -35,37 +33,32 @@ class RemoteService:
         self.session = session
         self.timeout = timeout
 
-    def request(self, key: str, message: dict[str, Any]) -> dict[str, Any]:
-        replies = self.session.get(
-            key, payload=p.encode(message), congestion_control=zenoh.CongestionControl.BLOCK, timeout=self.timeout
-        )
-        for reply in replies:
-            if reply.ok is not None:
-                document = json.loads(reply.ok.payload.to_bytes())
-                document.pop("v", None)  # the protocol version, not part of the answer
-                return document
-            text = reply.err.payload.to_bytes()
-            try:
-                error = json.loads(text)["error"]
-            except (ValueError, KeyError, TypeError):
-                raise ServiceError(f"the coordinator refused the request: {text[:500]!r}") from None
-            raise JobError("", error)
-        raise ServiceError(
-            f"no coordinator answered on {key} within {self.timeout:.0f} s "
-            "(is it running? check --connect, or use --db FILE to read a store directly)"
-        )
+    def request(self, key: str, request: p.Message) -> dict[str, Any]:
+        """Send a request; the reply document, or JobError with the coordinator's refusal."""
+        answer = p.ask(self.session, key, request.encode(), self.timeout)
+        if answer is None:
+            raise ServiceError(
+                f"no coordinator answered on {key} within {self.timeout:.0f} s "
+                "(is it running? check --connect, or use --db FILE to read a store directly)"
+            )
+        if answer.error is not None:
+            raise JobError("", answer.error)
+        try:
+            return p.decode(answer.ok, key)
+        except p.ProtocolError as exc:
+            raise ServiceError(f"the coordinator sent a malformed reply: {exc}") from None
 
     def submit(self, config_text: str, source: str, overrides: list[str]) -> dict[str, Any]:
-        return self.request(p.KEY_SUBMIT, {"config": config_text, "source": source, "overrides": overrides})
+        return self.request(p.KEY_SUBMIT, p.SubmitRequest(config_text, source, tuple(overrides)))
 
     def status(self, sweep: int | str | None) -> dict[str, Any]:
-        return self.request(p.KEY_STATUS, {"sweep": sweep})
+        return self.request(p.KEY_STATUS, p.StatusRequest(sweep))
 
     def results(self, sweep: int | str) -> dict[str, Any]:
-        return self.request(p.KEY_RESULTS, {"sweep": sweep})
+        return self.request(p.KEY_RESULTS, p.ResultsRequest(sweep))
 
     def job(self, job_id: int) -> dict[str, Any]:
-        return self.request(p.KEY_JOB, {"job_id": job_id})
+        return self.request(p.KEY_JOB, p.JobRequest(job_id))
 
 
 class LocalService:

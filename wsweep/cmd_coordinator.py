@@ -7,8 +7,8 @@ import logging
 import signal
 
 from coordinator.service import Coordinator
+from wire.zconf import add_zenoh_arguments, options_from_args
 from wsweep.args import add_verbosity, log_level
-from wsweep.zconf import add_zenoh_arguments, options_from_args
 
 DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
 

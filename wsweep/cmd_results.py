@@ -8,7 +8,7 @@ import json
 import sys
 from typing import Any
 
-from coordinator.report import RANKINGS, ranked
+from wcore.ranking import RANKINGS, ranked
 from wcore.validate import JobError
 from wsweep.args import add_service_source, service
 from wsweep.client import parse_sweep_ref

@@ -18,12 +18,12 @@ import threading
 
 from coordinator.service import Coordinator
 from wcore.validate import JobError
+from wire.zconf import ZenohOptions
 from worker.pool import WorkerSettings, run_worker
 from wsweep.args import add_overrides, add_verbosity
 from wsweep.client import RemoteService, ServiceError, connect
 from wsweep.cmd_results import print_results
 from wsweep.sweeps import read_config, submit, wait
-from wsweep.zconf import ZenohOptions
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

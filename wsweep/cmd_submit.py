@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import argparse
 
+from wire.zconf import add_zenoh_arguments
 from wsweep.args import add_overrides, service
 from wsweep.cmd_results import print_results
 from wsweep.sweeps import read_config, submit, wait
-from wsweep.zconf import add_zenoh_arguments
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -6,9 +6,9 @@ import argparse
 import os
 
 from wcore.validate import JobError
+from wire.zconf import add_zenoh_arguments, options_from_args
 from worker.pool import WorkerSettings, run_pool
 from wsweep.args import add_verbosity, log_level
-from wsweep.zconf import add_zenoh_arguments, options_from_args
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

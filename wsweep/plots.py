@@ -25,8 +25,8 @@ from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
-from coordinator.report import ranked
 from wcore.job import Agent, Job, Result
+from wcore.ranking import ranked
 from wsweep.tables import split
 
 #: The paper's agents keep one colour everywhere: owner maps, legends, the replay.

@@ -6,9 +6,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from coordinator.service import parse_sweep_text
 from wcore.config import MAX_CONFIG_TEXT
-from wcore.sweep import SweepConfig
+from wcore.sweep import SweepConfig, parse_sweep_text
 from wcore.validate import JobError
 from wsweep.client import RemoteService
 from wsweep.progress import Progress

@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from coordinator.report import ranked
+from wcore.ranking import ranked
 
 
 def split(ownership: list[float]) -> str:

@@ -1,4 +1,4 @@
-"""A sweep's results as one plain document: the same from the store file and over Zenoh.
+"""What users are shown, as plain documents: the same from the store file and over Zenoh.
 
 Rows are aggregated per point: with replicates, F, P and fitness are the mean
 over the point's seeds, with the sample standard deviation beside them.
@@ -11,15 +11,10 @@ import statistics
 from typing import Any
 
 from coordinator.store import Store
+from wcore import codec
 from wcore.config import job_from_config
 from wcore.sweep import point_name
-
-#: How ``--rank`` orders rows: a sort key (smaller first) per criterion.
-RANKINGS = {
-    "F": lambda row: (-row["F"], row["P"]),  # best foragers: highest F
-    "P": lambda row: (row["P"], -row["F"]),  # best avoiders: lowest P, then highest F
-    "fitness": lambda row: (-row["fitness"], row["P"]),
-}
+from wcore.validate import JobError
 
 
 def sweep_summary(store: Store, sweep: Any) -> dict[str, Any]:
@@ -73,11 +68,6 @@ def sweep_report(store: Store, sweep: Any) -> dict[str, Any]:
     }
 
 
-def ranked(rows: list[dict[str, Any]], by: str) -> list[dict[str, Any]]:
-    """Rows best first by ``by`` (F, P or fitness); ties keep the point order."""
-    return sorted(rows, key=RANKINGS[by])
-
-
 def _aggregate(point: int, results: list[Any]) -> dict[str, Any]:
     params = json.loads(results[0]["params"])
     row: dict[str, Any] = {
@@ -101,3 +91,31 @@ def _varying(config: dict[str, Any]) -> list[str]:
     if config.get("kind") == "ga":
         return [f"rewards.{name}" for name in config["ga"]["genes"]]
     return list(config.get("grid", {}))
+
+
+def status_document(store: Store, sweeps: list[Any], workers: list[str]) -> dict[str, Any]:
+    """What ``wsweep status`` shows: sweeps with counts and failed jobs, workers, counters."""
+    out = []
+    for sweep in sweeps:
+        summary = sweep_summary(store, sweep)
+        summary["failed_jobs"] = [
+            {"job_id": f["id"], "params": json.loads(f["params"]), "attempts": f["attempts"], "error": f["error"]}
+            for f in store.failed_jobs(sweep["id"])
+        ]
+        out.append(summary)
+    return {"sweeps": out, "workers": workers, "counters": store.counters()}
+
+
+def job_document(store: Store, job_id: int) -> dict[str, Any]:
+    row = store.job_detail(job_id)
+    if row is None:
+        raise JobError("job_id", f"no job {job_id} in the store")
+    return {
+        "job_id": row["id"],
+        "sweep_id": row["sweep_id"],
+        "params": json.loads(row["params"]),
+        "state": row["state"],
+        "error": row["error"],
+        "job": json.loads(row["spec"]),
+        "result": codec.from_wire(json.loads(row["body"])).to_dict() if row["body"] is not None else None,
+    }
