@@ -23,8 +23,10 @@ import tempfile
 
 import numpy as np
 
+from coordinator.documents import sweep_report
 from coordinator.store import Store
 from wcore import ga
+from wcore.ranking import ranked
 from wcore.sweep import parse_sweep_text
 from wcore.train import run_job
 
@@ -58,13 +60,10 @@ def main() -> None:
         with Store(db, readonly=True) as store:
             sweep = store.sweep("latest")
             generations = store.generations(sweep["id"])
-            evaluated = store.db.execute(
-                "SELECT COUNT(DISTINCT point) FROM jobs WHERE sweep_id = ?", (sweep["id"],)
-            ).fetchone()[0]
-            best = store.db.execute(
-                "SELECT j.params, AVG(r.fitness), AVG(r.F), AVG(r.P) FROM results r JOIN jobs j ON j.id = r.job_id"
-                " WHERE r.sweep_id = ? GROUP BY j.point ORDER BY AVG(r.fitness) DESC LIMIT 1", (sweep["id"],)
-            ).fetchone()
+            rows = sweep_report(store, sweep)["rows"]  # one row per distinct genome, mean over its seeds
+    evaluated = len(rows)
+    top = ranked(rows, "fitness")[0]
+    best = (json.dumps(top["params"]), top["fitness"], top["F"], top["P"])
 
     print(f"{config.name}: GA, population {config.ga.population}, {config.ga.generations} generations, "
           f"{config.replicates} seeds per genome, {evaluated} distinct genomes evaluated")

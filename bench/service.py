@@ -26,7 +26,7 @@ from pathlib import Path
 import yaml
 
 from coordinator.store import Store
-from tests.service_helpers import Cluster, tiny_grid, wait_for
+from wsweep.cluster import LocalCluster, wait_for
 
 
 def machine() -> str:
@@ -38,17 +38,21 @@ def machine() -> str:
 def span(db: str, sweep_id: int) -> tuple[float, float, int]:
     """(first lease -> last stored result in seconds, sum of job seconds, results)."""
     with Store(db, readonly=True) as store:
-        first = store.db.execute(
-            "SELECT MIN(a.started) FROM attempts a JOIN jobs j ON j.id = a.job_id WHERE j.sweep_id = ?", (sweep_id,)
-        ).fetchone()[0]
-        rows = store.db.execute("SELECT stored, body FROM results WHERE sweep_id = ?", (sweep_id,)).fetchall()
+        first = store.first_lease_time(sweep_id)
+        rows = [row for row in store.jobs_with_results(sweep_id) if row["body"] is not None]
     last = max(r["stored"] for r in rows)
     return last - first, sum(json.loads(r["body"])["seconds"] for r in rows), len(rows)
 
 
+def tiny_grid(training: dict, grid: dict) -> dict:
+    """The quick config's world with the given training budget and grid."""
+    config = yaml.safe_load(Path("configs/quick.yaml").read_text())
+    return {**config, "replicates": 1, "training": training, "grid": grid}
+
+
 def with_cluster(workers: int, fn, **kw):
     with tempfile.TemporaryDirectory() as tmp:
-        cluster = Cluster(Path(tmp), **kw)
+        cluster = LocalCluster(Path(tmp) / "sweeps.db", log_dir=tmp, verbosity=("-q",), **kw)
         try:
             cluster.start_coordinator()
             for _ in range(workers):
@@ -60,7 +64,7 @@ def with_cluster(workers: int, fn, **kw):
 
 
 def efficiency(workers: int) -> None:
-    def run(cluster: Cluster) -> None:
+    def run(cluster: LocalCluster) -> None:
         sweep_id = cluster.submit(yaml.safe_load(Path("configs/paper-systematic.yaml").read_text()))
         cluster.wait_done(sweep_id, timeout=600)
         wall, job_seconds, n = span(cluster.db, sweep_id)
@@ -73,7 +77,7 @@ def efficiency(workers: int) -> None:
 
 
 def throughput(workers: int, points: int = 4000) -> None:
-    def run(cluster: Cluster) -> None:
+    def run(cluster: LocalCluster) -> None:
         values = [round(0.1 + 0.9 * k / (points - 1), 9) for k in range(points)]
         config = tiny_grid(training={"q_steps": 100, "w_steps": 100, "test_steps": 100},
                            grid={"rewards.r1": values})
@@ -94,7 +98,7 @@ def rss_kib(pid: int) -> int:
 
 
 def memory(workers: int) -> None:
-    def run(cluster: Cluster) -> None:
+    def run(cluster: LocalCluster) -> None:
         pid = cluster.coordinator.pid
         before = rss_kib(pid)
         axis = [round(0.001 * k, 6) for k in range(1, 101)]

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import re
-import sqlite3
 import subprocess
 import sys
 import time
@@ -26,6 +25,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from coordinator.store import Store
 from tests.service_helpers import ROOT, Cluster
 from wcore.config import MAX_CONFIG_TEXT, load_yaml
 from wcore.validate import JobError
@@ -77,9 +77,8 @@ def cli(capsys, *argv: str) -> tuple[int, str]:
 
 def assert_nothing_stored(cluster: Cluster) -> None:
     assert cluster.service.status(None)["sweeps"] == []
-    with sqlite3.connect(f"file:{cluster.db}?mode=ro", uri=True) as db:
-        for table in ("sweeps", "jobs", "attempts", "results", "generations"):
-            assert db.execute(f"SELECT COUNT(*) FROM {table}").fetchone()[0] == 0, table
+    with Store(cluster.db, readonly=True) as store:
+        assert all(rows == [] for rows in store.snapshot().values()), store.snapshot()
 
 
 def test_the_corpus_is_big_and_every_file_names_its_field():

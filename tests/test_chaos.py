@@ -1,14 +1,13 @@
-"""Faults on one machine: bench/chaos.py with small budgets, a job that always raises, long jobs on short leases.
+"""Faults on one machine: the chaos harness with small budgets, a job that always raises, long jobs on short leases.
 
 The chaos runs SIGKILL real worker and coordinator processes on loopback at
 random moments and restart them; the store must then hold exactly one result
 per job, bit-identical to an undisturbed run (for a GA: the same generations
-and winner).  See ``bench/chaos.py``.
+and winner).  See :mod:`wsweep.chaos`.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -16,15 +15,12 @@ import sys
 import pytest
 
 from coordinator.store import Store
-from tests.service_helpers import ROOT, Cluster, tiny_grid, wait_for, wsweep
+from tests.service_helpers import ROOT, Cluster, tiny_grid, wsweep
 from wcore import codec
 from wcore.job import Job
 from wcore.train import run_job
-
-_spec = importlib.util.spec_from_file_location("chaos", ROOT / "bench" / "chaos.py")
-chaos = importlib.util.module_from_spec(_spec)
-sys.modules["chaos"] = chaos
-_spec.loader.exec_module(chaos)
+from wsweep import chaos
+from wsweep.cluster import wait_for
 
 
 @pytest.fixture(scope="module")
@@ -37,14 +33,6 @@ def run(config, tmp_path, **budget):
     report = chaos.run_chaos(config, workdir=tmp_path, timeout=240, **budget)
     print(report.text())
     return report
-
-
-def test_the_chaos_command_documents_itself():
-    proc = subprocess.run([sys.executable, "bench/chaos.py", "--help"], capture_output=True, text=True, cwd=ROOT,
-                          timeout=60)
-    assert proc.returncode == 0
-    for flag in ("--kills", "--coordinator-kills", "--seed", "--workers", "--lease-seconds", "--json", "example:"):
-        assert flag in proc.stdout
 
 
 def test_grid_with_workers_killed_loses_and_duplicates_nothing(tmp_path, grid_reference):
@@ -91,10 +79,8 @@ def test_a_job_that_always_raises_is_retried_then_failed_visibly_and_the_rest_co
     assert "PoisonedJobError: this job always fails" in failed["error"]
 
     with Store(cluster.db, readonly=True) as store:
-        attempts = store.db.execute("SELECT outcome, error FROM attempts WHERE job_id = ?",
-                                    (failed["job_id"],)).fetchall()
-        others = store.db.execute("SELECT j.spec, r.body FROM jobs j JOIN results r ON r.job_id = j.id"
-                                  " WHERE j.sweep_id = ?", (sweep_id,)).fetchall()
+        attempts = store.attempts(failed["job_id"])
+        others = [row for row in store.jobs_with_results(sweep_id) if row["body"] is not None]
     assert [a["outcome"] for a in attempts] == ["error"] * 3
     assert all("PoisonedJobError" in a["error"] for a in attempts)
     assert len(others) == 3
@@ -119,14 +105,12 @@ def test_a_job_longer_than_the_lease_is_renewed_not_re_leased(tmp_path):
 
         def renewed() -> bool:  # the lease's deadline moved on: the worker renewed it while computing
             with Store(cluster.db, readonly=True) as store:
-                return store.db.execute(
-                    "SELECT COUNT(*) FROM jobs j JOIN attempts a ON a.lease = j.lease"
-                    " WHERE j.state = 'leased' AND j.deadline > a.started + 2.2").fetchone()[0] > 0
+                return bool(store.renewed_leases(beyond=2.2))
 
         wait_for(renewed, 60, 0.05, "the lease to be renewed")
         cluster.wait_done(sweep_id)
         with Store(cluster.db, readonly=True) as store:
-            outcomes = [row[0] for row in store.db.execute("SELECT outcome FROM attempts")]
+            outcomes = [a["outcome"] for a in store.attempts()]
             counters = store.counters()
         assert outcomes == ["stored"]  # one attempt: never lapsed, never re-leased
         assert counters == {}

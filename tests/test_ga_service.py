@@ -5,10 +5,11 @@ import signal
 import statistics
 
 from coordinator.store import Store
-from tests.service_helpers import Cluster, wait_for, wsweep
+from tests.service_helpers import Cluster, wsweep
 from wcore import ga
 from wcore.sweep import parse_sweep_text
 from wcore.train import run_job
+from wsweep.cluster import wait_for
 
 
 def tiny_ga(**extra):

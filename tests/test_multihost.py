@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import re
-import sqlite3
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -23,10 +22,11 @@ import pytest
 
 from coordinator.store import Store
 from tests import netns
-from tests.service_helpers import ROOT, tiny_grid, wait_for
+from tests.service_helpers import ROOT, tiny_grid
 from wcore import codec
 from wcore.job import Job
 from wcore.train import run_job
+from wsweep.cluster import wait_for
 
 REASON = netns.unavailable()
 pytestmark = pytest.mark.skipif(REASON is not None, reason=f"multi-host tests: {REASON}")
@@ -84,22 +84,19 @@ class LanCluster:
         proc = self.wsweep("status", "--json", *self.connect)
         return json.loads(proc.stdout) if proc.returncode == 0 else {"sweeps": [], "workers": [], "counters": {}}
 
-    def rows(self, sql: str, *args: Any) -> list[sqlite3.Row]:
-        """A query on the store file (the test reads it directly, read-only)."""
-        with Store(self.db, readonly=True) as store:
-            return store.db.execute(sql, args).fetchall()
+    def store(self) -> Store:
+        """The store file, read-only (the test reads it directly)."""
+        return Store(self.db, readonly=True)
 
     def done(self, sweep_id: int) -> bool:
-        return self.rows("SELECT state FROM sweeps WHERE id = ?", sweep_id)[0]["state"] == "done"
+        with self.store() as store:
+            return store.sweep(sweep_id)["state"] == "done"
 
     def renewed_lease(self, host: netns.Host) -> int | None:
         """A job leased to the host's worker whose lease it has renewed (so it surely holds it)."""
-        rows = self.rows(
-            "SELECT j.id FROM jobs j JOIN attempts a ON a.lease = j.lease"
-            " WHERE j.state = 'leased' AND j.worker = ? AND j.deadline > a.started + ? + 0.2",
-            self.worker_ids[host.name], LEASE_SECONDS,
-        )
-        return rows[0]["id"] if rows else None
+        with self.store() as store:
+            jobs = store.renewed_leases(beyond=LEASE_SECONDS + 0.2, worker=self.worker_ids[host.name])
+        return jobs[0] if jobs else None
 
     def logs(self) -> str:
         return "\n".join(f"--- {p.name}\n{p.read_text(errors='replace')[-3000:]}"
@@ -124,11 +121,11 @@ def two_second_jobs() -> dict[str, Any]:
 
 
 def assert_one_exact_result_per_job(lan: LanCluster, sweep_id: int, jobs: int) -> None:
-    rows = lan.rows("SELECT j.id, j.state, j.spec, r.body FROM jobs j LEFT JOIN results r ON r.job_id = j.id"
-                    " WHERE j.sweep_id = ? ORDER BY j.id", sweep_id)
+    with lan.store() as store:
+        rows = store.jobs_with_results(sweep_id)
+        per_job = store.results_per_job(sweep_id)
     assert len(rows) == jobs and all(row["state"] == "done" for row in rows)
-    per_job = lan.rows("SELECT job_id, COUNT(*) AS n FROM results WHERE sweep_id = ? GROUP BY job_id", sweep_id)
-    assert len(per_job) == jobs and all(row["n"] == 1 for row in per_job)
+    assert len(per_job) == jobs and set(per_job.values()) == {1}
     for row in rows:
         expected = run_job(Job.from_dict(json.loads(row["spec"])))
         assert codec.from_wire(json.loads(row["body"])).science() == expected.science(), f"job {row['id']}"
@@ -156,9 +153,10 @@ def test_workers_on_two_hosts_run_a_grid_sweep_to_completion(lan):
                                                             "test_steps": 1000}))
     wait_for(lambda: lan.done(sweep_id), 120, 0.2, "the sweep to finish")
     assert_one_exact_result_per_job(lan, sweep_id, 8)
-    by_worker = {row["worker"] for row in lan.rows("SELECT worker FROM results WHERE sweep_id = ?", sweep_id)}
+    with lan.store() as store:
+        by_worker = {row["result_worker"] for row in store.jobs_with_results(sweep_id)}
+        outcomes = {a["outcome"] for a in store.attempts()}
     assert by_worker == set(lan.worker_ids.values())  # both hosts did some of the work
-    outcomes = {row["outcome"] for row in lan.rows("SELECT outcome FROM attempts")}
     assert outcomes == {"stored"}  # a clean run: no lease lapsed, nothing retried
     status = lan.status()
     assert status["sweeps"][0]["state"] == "done" and status["counters"] == {}
@@ -181,9 +179,11 @@ def test_a_host_cut_off_for_longer_than_a_lease_has_its_jobs_re_leased_and_its_l
     wait_for(lambda: cut_id in lan.status()["workers"], 120, 0.5, "the restored host to be seen again")
 
     assert_one_exact_result_per_job(lan, sweep_id, 4)
-    attempts = lan.rows("SELECT worker, outcome FROM attempts WHERE job_id = ? ORDER BY started", job_id)
+    with lan.store() as store:
+        attempts = store.attempts(job_id)
+        result_worker = {row["id"]: row["result_worker"] for row in store.jobs_with_results(sweep_id)}[job_id]
     assert [(a["worker"], a["outcome"]) for a in attempts] == [(cut_id, "lapsed"), (other_id, "stored")]
-    assert lan.rows("SELECT worker FROM results WHERE job_id = ?", job_id)[0]["worker"] == other_id
+    assert result_worker == other_id
     assert counters.get("rejected_outcomes", 0) == 0
 
 
@@ -196,7 +196,8 @@ def test_a_host_cut_off_for_good_does_not_stop_the_sweep(lan):
     lan.lab.cut(cut)
     wait_for(lambda: lan.done(sweep_id), 120, 0.2, "the sweep to finish without the cut host")
     assert_one_exact_result_per_job(lan, sweep_id, 4)
-    assert lan.rows("SELECT outcome FROM attempts WHERE job_id = ? ORDER BY started", job_id)[0]["outcome"] == "lapsed"
-    assert {row["worker"] for row in lan.rows("SELECT worker FROM results")} == {lan.worker_ids[other.name]}
+    with lan.store() as store:
+        assert store.attempts(job_id)[0]["outcome"] == "lapsed"
+        assert {row["result_worker"] for row in store.jobs_with_results(sweep_id)} == {lan.worker_ids[other.name]}
     wait_for(lambda: cut_id not in (s := lan.status())["workers"] and s, 120, 0.5,
              "the cut host's liveliness token to vanish")

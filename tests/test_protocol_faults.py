@@ -15,7 +15,6 @@ from __future__ import annotations
 import base64
 import json
 import math
-import sqlite3
 import zlib
 from typing import Any
 
@@ -23,11 +22,12 @@ import numpy as np
 import pytest
 import zenoh
 
-from tests.service_helpers import Cluster, tiny_grid, wait_for
+from coordinator.store import Store
+from tests.service_helpers import Cluster, tiny_grid
 from wire import protocol as p
+from wsweep.cluster import wait_for
 
 KEYS = (p.KEY_LEASE, p.KEY_RENEW, p.KEY_RESULT, p.KEY_RELEASE, p.KEY_SUBMIT, p.KEY_STATUS, p.KEY_RESULTS, p.KEY_JOB)
-TABLES = ("sweeps", "jobs", "attempts", "results", "generations")
 #: The paper's three agents: the states each sees.
 AGENT_STATES = (20, 10, 10)
 
@@ -66,11 +66,8 @@ def message(**fields: Any) -> bytes:
 
 
 def snapshot(cluster: Cluster) -> dict[str, list[tuple]]:
-    db = sqlite3.connect(f"file:{cluster.db}?mode=ro", uri=True)
-    try:
-        return {t: db.execute(f"SELECT * FROM {t} ORDER BY rowid").fetchall() for t in TABLES}
-    finally:
-        db.close()
+    with Store(cluster.db, readonly=True) as store:
+        return store.snapshot()
 
 
 def counters(cluster: Cluster) -> dict[str, int]:

@@ -24,10 +24,11 @@ import zenoh
 
 from coordinator.store import Store
 from tests.certs import OPENSSL, Identity, make_ca, make_leaf
-from tests.service_helpers import ROOT, Cluster, tiny_grid, wait_for, wsweep
+from tests.service_helpers import ROOT, Cluster, tiny_grid, wsweep
 from wire import protocol as p
 from wire.zconf import ZenohOptions
 from wsweep.client import RemoteService, ServiceError, connect
+from wsweep.cluster import wait_for
 
 pytestmark = pytest.mark.skipif(OPENSSL is None, reason="the openssl command is needed to make test certificates")
 
@@ -145,7 +146,7 @@ class SecureCluster(Cluster):
                             multicast_scouting=False)
 
     def start_coordinator(self) -> None:
-        self.coordinator = self._spawn(
+        self.coordinator = self.spawn(
             ["coordinator", "--listen", self.endpoint, "--no-multicast-scouting",
              "--config", str(self.confs["coordinator"]), "--db", self.db, "-v"],
             "coordinator.log",
@@ -161,7 +162,7 @@ class SecureCluster(Cluster):
             return None
 
     def start_worker_with(self, conf: Path) -> subprocess.Popen:
-        worker = self._spawn(["worker", *self.args(conf), "--procs", "1"], f"worker{len(self.workers)}.log")
+        worker = self.spawn(["worker", *self.args(conf), "--procs", "1"], f"worker{len(self.workers)}.log")
         self.workers.append(worker)
         return worker
 
@@ -173,8 +174,8 @@ def start(*args: str) -> subprocess.Popen:
 
 
 def forged_result(service: RemoteService) -> dict[str, Any]:
-    return service.request(p.KEY_RESULT, {"worker": "intruder", "outcomes": [
-        {"lease": "forged", "job_id": 1, "error": "not a real outcome"}]})
+    return service.request(p.KEY_RESULT, p.ResultRequest("intruder", (
+        p.Outcome("forged", 1, error="not a real outcome").fields(),)))
 
 
 @pytest.fixture(params=["mtls", "usrpwd"])
@@ -237,5 +238,5 @@ def test_only_clients_with_credentials_submit_work_and_read(secure):
     assert intruder.poll() is None, "the refused worker should still be waiting to be let in"
     with Store(c.db, readonly=True) as store:
         assert [s["id"] for s in store.sweeps()] == [sweep_id]
-        workers = {row[0] for row in store.db.execute("SELECT worker FROM attempts")}
+        workers = {a["worker"] for a in store.attempts()}
     assert workers and not any(f"-{intruder.pid}-" in w for w in workers), workers

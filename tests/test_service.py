@@ -8,28 +8,24 @@ import time
 import pytest
 
 from coordinator.store import Store
-from tests.service_helpers import tiny_grid, wait_for, wsweep
+from tests.service_helpers import tiny_grid, wsweep
 from wcore import codec
 from wcore.job import Job, Result
 from wcore.train import run_job
+from wsweep.cluster import wait_for
 
 
 def stored(db: str, sweep_id: int) -> list[sqlite3.Row]:
     with Store(db, readonly=True) as store:
-        return store.db.execute(
-            "SELECT j.id, j.spec, j.attempts, r.body FROM jobs j LEFT JOIN results r ON r.job_id = j.id"
-            " WHERE j.sweep_id = ? ORDER BY j.id", (sweep_id,)
-        ).fetchall()
+        return store.jobs_with_results(sweep_id)
 
 
 def assert_one_exact_result_per_job(db: str, sweep_id: int, expected_jobs: int) -> None:
     rows = stored(db, sweep_id)
     assert len(rows) == expected_jobs
     with Store(db, readonly=True) as store:
-        per_job = store.db.execute(
-            "SELECT job_id, COUNT(*) FROM results WHERE sweep_id = ? GROUP BY job_id", (sweep_id,)
-        ).fetchall()
-    assert len(per_job) == expected_jobs and all(n == 1 for _, n in per_job)
+        per_job = store.results_per_job(sweep_id)
+    assert len(per_job) == expected_jobs and set(per_job.values()) == {1}
     for row in rows:
         assert row["body"] is not None, f"job {row['id']} has no result"
         expected = run_job(Job.from_dict(json.loads(row["spec"])))
@@ -95,7 +91,7 @@ def test_a_worker_killed_mid_job_loses_nothing_and_duplicates_nothing(cluster):
     cluster.wait_done(sweep_id)
     assert_one_exact_result_per_job(cluster.db, sweep_id, 3)
     with Store(cluster.db, readonly=True) as store:
-        outcomes = [r[0] for r in store.db.execute("SELECT outcome FROM attempts")]
+        outcomes = [a["outcome"] for a in store.attempts()]
     assert "lapsed" in outcomes
 
 

@@ -35,10 +35,11 @@ import pytest
 from coordinator import store as store_module
 from coordinator.service import submit_sweep
 from coordinator.store import MIGRATIONS, SCHEMA_VERSION, Store, StoreError
-from tests.service_helpers import ROOT, Cluster, free_port, tiny_grid, wait_for
+from tests.service_helpers import ROOT, Cluster, tiny_grid
 from wcore.sweep import parse_sweep_text
 from wire import protocol as p
 from wsweep.cli import main
+from wsweep.cluster import free_port, wait_for
 
 #: The store's busy timeout: how long a writer waits for another process's lock.
 BUSY = 5.0

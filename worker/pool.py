@@ -53,10 +53,13 @@ def run_worker(settings: WorkerSettings, watch_parent: int | None = None) -> Sta
         return stats
 
 
-def run_pool(settings: WorkerSettings, procs: int) -> int:
-    """Run ``procs`` worker processes until they stop; returns an exit status."""
+def run_pool(settings: WorkerSettings, procs: int, parent: int | None = None) -> int:
+    """Run ``procs`` worker processes until they stop; returns an exit status.
+
+    ``parent``: stop (gracefully) when that process is gone.
+    """
     if procs == 1:
-        run_worker(settings)
+        run_worker(settings, parent)
         return 0
     ctx = multiprocessing.get_context("spawn")
     stopping = threading.Event()
@@ -84,6 +87,9 @@ def run_pool(settings: WorkerSettings, procs: int) -> int:
     children = [start() for _ in range(procs)]
     restarts = 0
     while any(child.is_alive() for child in children):
+        if parent is not None and os.getppid() != parent and not stopping.is_set():
+            log.warning("parent process %d gone; stopping", parent)
+            forward(signal.SIGTERM, None)
         for k, child in enumerate(children):
             child.join(timeout=0.2)
             if child.exitcode not in (None, 0) and not stopping.is_set() and settings.idle_exit is None:

@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
+import threading
+import time
+from collections.abc import Callable
 from contextlib import contextmanager
 from typing import Any
 
@@ -36,6 +40,22 @@ def service(args: argparse.Namespace) -> Any:
     else:
         with connect(options_from_args(args)) as session:
             yield RemoteService(session)
+
+
+def add_parent(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--parent", type=int, metavar="PID",
+                        help="stop (as on Ctrl-C) when process PID exits; 'wsweep run' starts its parts so")
+
+
+def watch_parent(parent: int, stop: Callable[[], None]) -> None:
+    """Call ``stop`` once process ``parent`` is no longer this process's parent (a daemon thread)."""
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        stop()
+
+    threading.Thread(target=watch, name="watch-parent", daemon=True).start()
 
 
 def add_verbosity(parser: argparse.ArgumentParser) -> None:

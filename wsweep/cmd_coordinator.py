@@ -8,7 +8,7 @@ import signal
 
 from coordinator.service import Coordinator
 from wire.zconf import add_zenoh_arguments, options_from_args
-from wsweep.args import add_verbosity, log_level
+from wsweep.args import add_parent, add_verbosity, log_level, watch_parent
 
 DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
 
@@ -25,6 +25,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--db", default="sweeps.db", metavar="FILE", help="the store file (created if missing)")
     parser.add_argument("--lease-seconds", type=float, default=30.0,
                         help="a lease not renewed for this long ends, and its job is queued again (default 30)")
+    add_parent(parser)
     add_zenoh_arguments(parser)
     add_verbosity(parser)
     parser.set_defaults(run=run)
@@ -35,6 +36,8 @@ def run(args: argparse.Namespace) -> int:
     options = options_from_args(args).with_defaults("router", [DEFAULT_LISTEN])
     coordinator = Coordinator(args.db, options, lease_seconds=args.lease_seconds)
     signal.signal(signal.SIGTERM, lambda *_: coordinator.stop())
+    if args.parent is not None:
+        watch_parent(args.parent, coordinator.stop)
     listen = ", ".join(options.listen)
     print(f"wsweep coordinator: store {args.db}, listening on {listen}", flush=True)
     for endpoint in options.listen:

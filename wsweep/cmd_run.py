@@ -1,27 +1,21 @@
 """``wsweep run``: the embedded default — coordinator, local workers and store in one command.
 
-It is the distributed service on one machine, not a shortcut around it: the
-coordinator listens on a free loopback port, the worker processes connect to it
-over Zenoh, and the sweep is submitted and followed over Zenoh as
-``wsweep submit --wait`` would.
+It is the distributed service on one machine, not a shortcut around it
+(:class:`wsweep.cluster.LocalCluster`): a coordinator process listens on a free
+loopback port, the worker processes connect to it over Zenoh, and the sweep is
+submitted and followed over Zenoh as ``wsweep submit --wait`` would.
 """
 
 from __future__ import annotations
 
 import argparse
-import logging
-import multiprocessing
 import os
-import socket
 import sys
-import threading
 
-from coordinator.service import Coordinator
 from wcore.validate import JobError
-from wire.zconf import ZenohOptions
-from worker.pool import WorkerSettings, run_worker
 from wsweep.args import add_overrides, add_verbosity
-from wsweep.client import RemoteService, ServiceError, connect
+from wsweep.client import ServiceError
+from wsweep.cluster import LocalCluster
 from wsweep.cmd_results import print_results
 from wsweep.sweeps import read_config, submit, wait
 
@@ -49,53 +43,26 @@ def run(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise JobError("--workers", f"must be >= 1, got {args.workers}")
     text, config = read_config(args.config, args.overrides)
-    level = logging.DEBUG if args.verbose else logging.WARNING
-    logging.basicConfig(level=level, format="%(asctime)s %(name)s[%(process)d] %(message)s")
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
-    coordinator = Coordinator(args.db, ZenohOptions(mode="router", listen=[endpoint], multicast_scouting=False))
-    serving = threading.Thread(target=coordinator.serve, name="coordinator", daemon=True)
-    serving.start()
-    if not coordinator.ready.wait(30):
-        raise JobError("--db", f"the coordinator did not start on {args.db!r}")
-    settings = WorkerSettings(
-        zenoh=ZenohOptions(mode="client", connect=[endpoint], multicast_scouting=False, wait_for_router=True),
-        log_level=level,
-    )
-    ctx = multiprocessing.get_context("spawn")
-    workers = [ctx.Process(target=run_worker, args=(settings, os.getpid()), name="wsweep-worker")
-               for _ in range(args.workers)]
-    for process in workers:
-        process.start()
+    cluster = LocalCluster(args.db, verbosity=("-v",) if args.verbose else ("-q",))
     try:
-        with connect(ZenohOptions(mode="client", connect=[endpoint], multicast_scouting=False)) as session:
-            remote = RemoteService(session)
-            sweep_id = submit(remote, args.config, text, args.overrides)
-            print(f"sweep {sweep_id} '{config.name}': {config.n_jobs} jobs on {args.workers} local workers, "
-                  f"store {args.db}", flush=True)
-            wait(remote, sweep_id, check=lambda: _check_workers(workers))
-            print_results(remote.results(sweep_id), "F", args.top)
+        cluster.start_worker(procs=args.workers)  # workers wait for the coordinator: both start at once
+        cluster.start_coordinator()
+        remote = cluster.connect()
+        sweep_id = submit(remote, args.config, text, args.overrides)
+        print(f"sweep {sweep_id} '{config.name}': {config.n_jobs} jobs on {args.workers} local workers, "
+              f"store {args.db}", flush=True)
+        wait(remote, sweep_id, check=lambda: _check_workers(cluster))
+        print_results(remote.results(sweep_id), "F", args.top)
     except KeyboardInterrupt:
         print(f"\ninterrupted: the store {args.db} keeps the sweep; carry it on with "
               f"'wsweep coordinator --db {args.db}' and 'wsweep worker'", file=sys.stderr)
         raise
     finally:
-        for process in workers:
-            if process.is_alive():
-                process.terminate()  # SIGTERM: the worker hands back what it holds and exits
-        for process in workers:
-            process.join(15)
-        coordinator.stop()
-        serving.join(15)
+        cluster.stop()
     return 0
 
 
-def _check_workers(workers: list[multiprocessing.Process]) -> None:
-    if not any(process.is_alive() for process in workers):
-        codes = ", ".join(str(process.exitcode) for process in workers)
+def _check_workers(cluster: LocalCluster) -> None:
+    if all(worker.poll() is not None for worker in cluster.workers):
+        codes = ", ".join(str(worker.returncode) for worker in cluster.workers)
         raise ServiceError(f"every local worker process exited (exit codes {codes}); run with -v to see why")
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]

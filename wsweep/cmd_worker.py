@@ -8,7 +8,7 @@ import os
 from wcore.validate import JobError
 from wire.zconf import add_zenoh_arguments, options_from_args
 from worker.pool import WorkerSettings, run_pool
-from wsweep.args import add_verbosity, log_level
+from wsweep.args import add_parent, add_verbosity, log_level
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -25,6 +25,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--max-jobs", type=int, help="each process stops after this many jobs")
     parser.add_argument("--idle-exit", type=float, metavar="SECONDS",
                         help="each process stops after this long without work")
+    add_parent(parser)
     add_zenoh_arguments(parser)
     add_verbosity(parser)
     parser.set_defaults(run=run)
@@ -41,4 +42,4 @@ def run(args: argparse.Namespace) -> int:
         idle_exit=args.idle_exit,
         log_level=log_level(args),
     )
-    return run_pool(settings, args.procs)
+    return run_pool(settings, args.procs, args.parent)

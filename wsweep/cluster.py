@@ -1,0 +1,181 @@
+"""A whole service on one machine: a coordinator and worker processes on a free loopback port.
+
+``wsweep run``, the benchmarks and the tests all start their clusters here, so
+all three exercise the distributed code path itself: each part is a real
+``wsweep coordinator`` / ``wsweep worker`` process, they talk over Zenoh on
+127.0.0.1 with multicast scouting off, and the client is a Zenoh session of its
+own.  Children are started in sessions of their own (a terminal's Ctrl-C goes
+to the parent, which stops them in order) and with ``--parent``, so they stop
+by themselves if the parent dies.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from wire.zconf import ZenohOptions
+from wsweep.client import RemoteService
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for(predicate: Callable[[], Any], timeout: float = 60, every: float = 0.1, what: str = "condition") -> Any:
+    """Poll ``predicate`` until it returns something true (returned), or raise TimeoutError."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(every)
+    raise TimeoutError(f"timed out after {timeout} s waiting for {what}")
+
+
+class LocalCluster:
+    """A coordinator process on ``db``, worker processes, and a client session, all on loopback.
+
+    ``log_dir``: each process writes its output to a file there (``logs()``
+    reads them back); None: the children log to this process's stderr.
+    ``verbosity``: the children's logging flags (``-v``, ``-q`` or none).
+    """
+
+    def __init__(self, db: str | Path, *, log_dir: str | Path | None = None, lease_seconds: float = 30.0,
+                 verbosity: tuple[str, ...] = ("-v",), cwd: str | Path | None = None):
+        self.db = str(db)
+        self.log_dir = Path(log_dir) if log_dir is not None else None
+        self.lease_seconds = lease_seconds
+        self.verbosity = list(verbosity)
+        self.cwd = cwd
+        self.port = free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.coordinator: subprocess.Popen | None = None
+        self.workers: list[subprocess.Popen] = []
+        self.session: zenoh.Session | None = None
+        self.service: RemoteService | None = None
+
+    @property
+    def connect_args(self) -> list[str]:
+        """The flags that make a wsweep command talk to this cluster."""
+        return ["--connect", self.endpoint, "--no-multicast-scouting"]
+
+    def client_options(self) -> ZenohOptions:
+        return ZenohOptions(mode="client", connect=[self.endpoint], multicast_scouting=False, wait_for_router=True)
+
+    def spawn(self, args: list[str], log: str, module: str = "wsweep") -> subprocess.Popen:
+        """Start ``python -m module *args`` as a child in a session of its own."""
+        if self.log_dir is None:  # their logs on our stderr; what they print is not ours to show
+            return subprocess.Popen([sys.executable, "-m", module, *args], stdout=subprocess.DEVNULL,
+                                    cwd=self.cwd, start_new_session=True)
+        with open(self.log_dir / log, "ab") as out:  # the child keeps its own descriptor
+            return subprocess.Popen([sys.executable, "-m", module, *args], stdout=out, stderr=subprocess.STDOUT,
+                                    cwd=self.cwd, start_new_session=True)
+
+    def start_coordinator(self, *extra: str, wait: bool = True) -> subprocess.Popen:
+        """Start (or restart) the coordinator; with ``wait``, until it answers."""
+        self.coordinator = self.spawn(
+            ["coordinator", "--listen", self.endpoint, "--no-multicast-scouting", "--db", self.db,
+             "--lease-seconds", str(self.lease_seconds), "--parent", str(os.getpid()), *self.verbosity, *extra],
+            "coordinator.log",
+        )
+        if wait:
+            self.connect()
+            wait_for(self._answers, 60, what="the coordinator to answer")
+        return self.coordinator
+
+    def connect(self) -> RemoteService:
+        """The client session, opened once (after a coordinator restart it reconnects by itself)."""
+        if self.session is None:
+            self.session = zenoh.open(self.client_options().to_config())
+            self.service = RemoteService(self.session, timeout=10)
+        return self.service
+
+    def _answers(self) -> bool:
+        if self.coordinator is not None and self.coordinator.poll() is not None:
+            raise RuntimeError(f"the coordinator exited with status {self.coordinator.returncode}"
+                               + (f":\n{self.logs()}" if self.log_dir else ""))
+        try:
+            self.service.status(None)
+            return True
+        except Exception:
+            return False
+
+    def start_worker(self, *extra: str, procs: int = 1, log: str | None = None) -> subprocess.Popen:
+        """Start a ``wsweep worker`` process of ``procs`` worker processes (its log: ``log``)."""
+        worker = self.spawn(["worker", *self.connect_args, "--procs", str(procs), "--parent", str(os.getpid()),
+                             *self.verbosity, *extra], log or f"worker{len(self.workers)}.log")
+        self.workers.append(worker)
+        return worker
+
+    def kill(self, proc: subprocess.Popen, sig: int = signal.SIGKILL) -> None:
+        """Send ``sig`` to the process and its children, and wait for it."""
+        if proc.poll() is None:
+            os.killpg(proc.pid, sig)
+        proc.wait(30)
+
+    def submit(self, config: dict[str, Any] | str, source: str = "test.yaml", overrides: tuple[str, ...] = ()) -> int:
+        """Submit a config (a mapping, or YAML text); returns the sweep id."""
+        text = config if isinstance(config, str) else json.dumps(config)  # JSON is YAML
+        return self.connect().submit(text, source, list(overrides))["sweep_id"]
+
+    def sweep_status(self, sweep_id: int) -> dict[str, Any]:
+        return self.connect().status(sweep_id)["sweeps"][0]
+
+    def wait_done(self, sweep_id: int, timeout: float = 120) -> dict[str, Any]:
+        """Wait until the sweep is done; returns its status."""
+        return wait_for(lambda: (s := self.sweep_status(sweep_id))["state"] == "done" and s, timeout,
+                        0.2, f"sweep {sweep_id} to finish")
+
+    def logs(self) -> str:
+        if self.log_dir is None:
+            return ""
+        return "\n".join(f"--- {p.name}\n{p.read_text(errors='replace')[-3000:]}"
+                         for p in sorted(self.log_dir.glob("*.log")))
+
+    def stop(self, timeout: float = 15) -> None:
+        """Stop in order: workers first (SIGTERM: each hands back what it holds), then the coordinator."""
+        for worker in self.workers:
+            if worker.poll() is None:
+                os.killpg(worker.pid, signal.SIGTERM)
+        for worker in self.workers:
+            _wait_or_kill(worker, timeout)
+        if self.coordinator is not None and self.coordinator.poll() is None:
+            os.killpg(self.coordinator.pid, signal.SIGTERM)
+            _wait_or_kill(self.coordinator, timeout)
+        self.close()
+
+    def close(self) -> None:
+        """Kill whatever still runs and close the client session."""
+        for proc in [*self.workers, *([self.coordinator] if self.coordinator else [])]:
+            self.kill(proc)
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+
+    def __enter__(self) -> LocalCluster:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _wait_or_kill(proc: subprocess.Popen, timeout: float) -> None:
+    try:
+        proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(30)
