@@ -13,6 +13,13 @@ def cluster(tmp_path, request):
         print(c.logs())
 
 
+def pytest_collection_modifyitems(items):
+    """A test that takes the ``cluster`` fixture runs real processes: it is marked ``cluster``."""
+    for item in items:
+        if "cluster" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.cluster)
+
+
 @pytest.hookimpl(tryfirst=True, hookwrapper=True)
 def pytest_runtest_makereport(item, call):
     outcome = yield

@@ -22,6 +22,8 @@ from wcore.train import run_job
 from wsweep import chaos
 from wsweep.cluster import wait_for
 
+pytestmark = pytest.mark.cluster
+
 
 @pytest.fixture(scope="module")
 def grid_reference():

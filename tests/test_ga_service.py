@@ -4,12 +4,16 @@ import json
 import signal
 import statistics
 
+import pytest
+
 from coordinator.store import Store
 from tests.service_helpers import Cluster, wsweep
 from wcore import ga
 from wcore.sweep import parse_sweep_text
 from wcore.train import run_job
 from wsweep.cluster import wait_for
+
+pytestmark = pytest.mark.cluster
 
 
 def tiny_ga(**extra):

@@ -29,7 +29,8 @@ from wcore.train import run_job
 from wsweep.cluster import wait_for
 
 REASON = netns.unavailable()
-pytestmark = pytest.mark.skipif(REASON is not None, reason=f"multi-host tests: {REASON}")
+pytestmark = [pytest.mark.cluster, pytest.mark.netns,
+              pytest.mark.skipif(REASON is not None, reason=f"multi-host tests: {REASON}")]
 
 LEASE_SECONDS = 3
 PORT = 7447

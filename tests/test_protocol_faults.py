@@ -27,6 +27,8 @@ from tests.service_helpers import Cluster, tiny_grid
 from wire import protocol as p
 from wsweep.cluster import wait_for
 
+pytestmark = pytest.mark.cluster
+
 KEYS = (p.KEY_LEASE, p.KEY_RENEW, p.KEY_RESULT, p.KEY_RELEASE, p.KEY_SUBMIT, p.KEY_STATUS, p.KEY_RESULTS, p.KEY_JOB)
 #: The paper's three agents: the states each sees.
 AGENT_STATES = (20, 10, 10)

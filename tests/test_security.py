@@ -30,7 +30,8 @@ from wire.zconf import ZenohOptions
 from wsweep.client import RemoteService, ServiceError, connect
 from wsweep.cluster import wait_for
 
-pytestmark = pytest.mark.skipif(OPENSSL is None, reason="the openssl command is needed to make test certificates")
+pytestmark = [pytest.mark.cluster,
+              pytest.mark.skipif(OPENSSL is None, reason="the openssl command is needed to make test certificates")]
 
 PASSWORDS = {"worker": "w0rker-pw", "alice": "al1ce-pw"}
 

@@ -14,6 +14,8 @@ from wcore.job import Job, Result
 from wcore.train import run_job
 from wsweep.cluster import wait_for
 
+pytestmark = pytest.mark.cluster
+
 
 def stored(db: str, sweep_id: int) -> list[sqlite3.Row]:
     with Store(db, readonly=True) as store:

@@ -41,6 +41,7 @@ from typing import Any
 
 import yaml
 
+from coordinator.lifecycle import AttemptState, JobState, SweepState
 from coordinator.store import Store, StoreError
 from wcore import codec, ga
 from wcore.job import Result
@@ -265,7 +266,7 @@ def _drive(procs: Processes, sweep_id: int, events: list[tuple[int, str]], rng: 
         state, done = _progress(store, sweep_id) if store is not None else (None, last_done)
         if done != last_done:
             last_done, last_change = done, now
-        if state == "done":
+        if state == SweepState.DONE:
             report.finished = True
             return
         for item in [r for r in restarts if r[0] <= now]:
@@ -338,14 +339,14 @@ def check(path: str, sweep_id: int, ref: Reference, report: Report) -> None:
         attempts = [a for a in store.attempts() if a["job_id"] in job_ids]
         stored: dict[int, int] = {}
         for a in attempts:
-            if a["outcome"] == "stored":
+            if a["outcome"] == AttemptState.STORED:
                 stored[a["job_id"]] = stored.get(a["job_id"], 0) + 1
         report.results = sum(per_job.values())
         seen = set()
         for job in jobs:
             key = spec_key(json.loads(job["spec"]))
             seen.add(key)
-            if job["state"] == "failed":
+            if job["state"] == JobState.FAILED:
                 report.failed.append(job["id"])
             if job["body"] is None:
                 report.missing.append(job["id"])

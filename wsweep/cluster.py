@@ -24,6 +24,7 @@ from typing import Any
 
 import zenoh
 
+from coordinator.lifecycle import SweepState
 from wire.zconf import ZenohOptions
 from wsweep.client import RemoteService
 
@@ -137,7 +138,7 @@ class LocalCluster:
 
     def wait_done(self, sweep_id: int, timeout: float = 120) -> dict[str, Any]:
         """Wait until the sweep is done; returns its status."""
-        return wait_for(lambda: (s := self.sweep_status(sweep_id))["state"] == "done" and s, timeout,
+        return wait_for(lambda: (s := self.sweep_status(sweep_id))["state"] == SweepState.DONE and s, timeout,
                         0.2, f"sweep {sweep_id} to finish")
 
     def logs(self) -> str:

@@ -6,6 +6,8 @@ import sys
 import time
 from typing import Any, TextIO
 
+from coordinator.lifecycle import SweepState
+
 
 class Progress:
     """Draws one status line; redrawn in place on a terminal, a line every ``every`` seconds elsewhere."""
@@ -41,7 +43,7 @@ class Progress:
         if self.tty:
             self.stream.write("\r" + line.ljust(100)[:120])
             self.stream.flush()
-        elif now - self.last_print >= self.every or sweep["state"] != "running":
+        elif now - self.last_print >= self.every or sweep["state"] != SweepState.RUNNING:
             self.stream.write(line + "\n")
             self.stream.flush()
             self.last_print = now

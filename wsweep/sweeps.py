@@ -6,6 +6,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from coordinator.lifecycle import SweepState
 from wcore.config import MAX_CONFIG_TEXT
 from wcore.sweep import SweepConfig, parse_sweep_text
 from wcore.validate import JobError
@@ -50,7 +51,7 @@ def wait(service: RemoteService, sweep_id: int, poll: float = 0.5, progress: Pro
         status = service.status(sweep_id)
         sweep = status["sweeps"][0]
         progress.update(sweep, len(status["workers"]))
-        if sweep["state"] != "running":
+        if sweep["state"] != SweepState.RUNNING:
             progress.close()
             return sweep
         time.sleep(poll)

@@ -2,10 +2,20 @@
 
 from __future__ import annotations
 
+import re
 import time
 from typing import Any
 
 from wcore.ranking import ranked
+
+#: Control characters (C0, DEL, C1) but the newline: what a terminal would act on rather than show.
+_CONTROL = re.compile(r"[\x00-\x09\x0b-\x1f\x7f-\x9f]")
+
+
+def printable(text: str) -> str:
+    """``text`` with every control character but the newline escaped (``\\x1b``), so that a sweep
+    name, a parameter or an error text from the store shows as it is and cannot drive the terminal."""
+    return _CONTROL.sub(lambda m: f"\\x{ord(m.group()):02x}", text)
 
 
 def split(ownership: list[float]) -> str:
@@ -74,7 +84,7 @@ def format_results(report: dict[str, Any], rank: str, top: int) -> str:
         parts += ["", f"Failed jobs ({len(report['failed'])} shown):"]
         parts += [f"  job {f['job_id']} {f['params']} after {f['attempts']} attempts: "
                   f"{(f['error'] or '').strip().splitlines()[-1] if f['error'] else ''}" for f in report["failed"]]
-    return "\n".join(parts)
+    return printable("\n".join(parts))
 
 
 def format_ga(report: dict[str, Any], rows: list[dict[str, Any]]) -> str:
@@ -118,4 +128,4 @@ def format_status(status: dict[str, Any]) -> str:
                                                               if status["workers"] else ""))
     if status["counters"]:
         lines.append("ignored messages: " + ", ".join(f"{k} {v}" for k, v in status["counters"].items()))
-    return "\n".join(lines)
+    return printable("\n".join(lines))
