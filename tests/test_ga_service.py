@@ -4,11 +4,16 @@ import json
 import signal
 import statistics
 
-from coordinator.service import parse_sweep_text
+import pytest
+
 from coordinator.store import Store
-from tests.service_helpers import Cluster, wait_for, wsweep
+from tests.service_helpers import Cluster, wsweep
 from wcore import ga
+from wcore.sweep import parse_sweep_text
 from wcore.train import run_job
+from wsweep.cluster import wait_for
+
+pytestmark = pytest.mark.cluster
 
 
 def tiny_ga(**extra):

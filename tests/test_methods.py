@@ -281,6 +281,7 @@ def stored_ids(db, method):
         source.close()
 
 
+@pytest.mark.cluster
 def test_service_sweep_over_methods(methods_db, tmp_path, capsys):
     status, out, _ = wsweep(capsys, "results", "latest", "--db", methods_db)
     assert status == 0
