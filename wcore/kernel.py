@@ -21,15 +21,17 @@ representation differs:
 - ``y`` of one step is ``x`` of the next unless the world was laid anew;
 - the job's action-selection method is a code (:class:`Method`) with its own
   table flat in ``own``; :func:`_choose` and :func:`_learn_method` hold each
-  method's rule as :mod:`wcore.selection` writes it, one branch per method.
+  method's rule as :mod:`wcore.selection` writes it, one branch per method.  The
+  loop is compiled once per method (:data:`_LOOPS`), the code a constant of it,
+  so that each method's loop holds only its own branches.
 
 The loop reads as SPEC's step: lay the world when a run starts (:func:`_lay_world`),
 sense (:func:`_sense`), choose (the random action, or :func:`_choose`), move the world
 (:func:`_step_world`, SPEC 1 steps 2-7), sense ``y``, learn (:func:`_update_q`, eq. 2;
 then the method's table, e.g. :func:`_update_w`, eq. 3) or score the test.
 
-Compiled with ``cache=True``: the first call in a fresh environment compiles
-(seconds), later processes load the machine code from numba's cache (next to this
+Compiled with ``cache=True``: a method's first job in a fresh environment compiles
+its loop (seconds), later processes load the machine code from numba's cache (next to this
 file in ``__pycache__``, or numba's per-user cache directory when that is not
 writable, or ``NUMBA_CACHE_DIR``).
 """
@@ -241,7 +243,7 @@ def run_loop(job: Job, q_steps: int, w_steps: int, test_steps: int) -> tuple[int
     )  # fmt: skip
     visits = np.zeros(N_FULL_STATES, dtype=np.int64)
     seed = initial_state(job.seed)
-    delivered, encounters = _run_job(
+    delivered, encounters = _LOOPS[method.code](
         seed, world, agents, method, job.training.gamma, q_steps, w_steps, test_steps, learnt, ground, visits,
         np.zeros(agents.n_agents, np.int64), np.zeros(agents.n_agents, np.int64)
     )  # fmt: skip
@@ -464,11 +466,11 @@ def _first_max(values, start, count, stride):
 
 
 @numba.njit(cache=True, inline="always")
-def _negotiate(k, rows, suggested, Q, Q_max):
+def _negotiate(k, rows, Q, Q_max, Q_arg):
     """Negotiated W-learning's walk from first leader ``k`` (METHODS.md 5); returns the agent obeyed."""
     w_lead = 0.0  # what the first leader loses by being obeyed
     while rows.size > 1:
-        a_k = suggested[k]
+        a_k = Q_arg[rows[k]]
         rival = -1
         w_rival = 0.0
         for i in range(rows.size):  # w_i = m_i - Q_i(s_i, a_k); the lowest i != k with the largest
@@ -517,10 +519,11 @@ def _collective_action(rows, Q):
 
 
 @numba.njit(cache=True, inline="always")
-def _choose(code, learning, rng, x, rows, suggested, Q, Q_max, W, own):
+def _choose(code, learning, rng, x, rows, Q, Q_max, Q_arg, W, own):
     """Steps 3-4 of a phase-2 or test step: the method's own draw and the executed action.
 
-    Returns (a, k), ``k`` the agent obeyed, -1 for the methods that choose an action.
+    Returns (a, k): ``a = a_k``, the suggestion of the agent obeyed, or, for the
+    methods that choose an action, that action and ``k = -1``.
     """
     n = rows.size
     if code == W_LEARNING:
@@ -530,7 +533,7 @@ def _choose(code, learning, rng, x, rows, suggested, Q, Q_max, W, own):
     elif code == W_EQUALS_Q:
         k = _first_max_at(Q_max, rows)
     elif code == NEGOTIATED:
-        k = _negotiate(below(rng, n), rows, suggested, Q, Q_max)
+        k = _negotiate(below(rng, n), rows, Q, Q_max, Q_arg)
     elif code == MIN_WORST:
         return _least_worst_action(rows, Q, Q_max), -1
     elif code == COLLECTIVE:
@@ -541,7 +544,7 @@ def _choose(code, learning, rng, x, rows, suggested, Q, Q_max, W, own):
         k = below(rng, n) if learning else _first_max(own, x * n, n, 1)  # Q_switch[x][j]
     else:  # MONOLITHIC: its training actions are the Q phase's random ones
         return _first_max(own, x * N_ACTIONS, N_ACTIONS, 1), -1  # Q_mono[x][a]
-    return suggested[k], k
+    return Q_arg[rows[k]], k
 
 
 @numba.njit(cache=True, inline="always")
@@ -577,67 +580,77 @@ def _learn_method(code, k, a, x, y, events, gamma, rows, suggested, agents, Q, Q
         _blend(own, n_own, x * N_ACTIONS + a, r_global[events] + gamma * y_best)
 
 
-@numba.njit(cache=True, nogil=True, _nrt=False)  # nogil: a worker's courier thread talks while a job runs
-def _run_job(rng, world, agents, method, gamma, q_steps, w_steps, test_steps, learnt, ground, visits, rows,
-             suggested):  # fmt: skip
-    """The whole job; fills the tables and visits; returns (delivered, encounters) of the test.
+def _compile_loop(code):
+    """The whole job's loop for the method ``code``: a constant there, so the other methods' branches fold away."""
 
-    ``rows`` and ``suggested`` are scratch (one entry per agent): each agent's
-    Q/W row for ``x`` and its suggestion ``a_i``.
-    """
-    Q, n_Q, Q_max, Q_arg, W, n_W = learnt
-    food_pos, food_at, pred_x, pred_y, pred_pos = ground
-    code, own, n_own, r_global = method
-    w_offset, state_map = agents.w_offset, agents.state_map
-    # SPEC's W uniform in [-0.001, 0), agent by agent, state by state, before the world is first laid
-    for j in range(W.size):
-        W[j] = -0.001 * (1.0 - uniform(rng))
-    run_step = -1  # steps taken in the current run; -1 = no run yet
-    rx = ry = carrying = x = 0
-    delivered = encounters = 0
-    training = q_steps + w_steps
-    for t in range(training + test_steps):
-        if t == q_steps and code == W_LEARNING_FULL:  # W_full(i, x), drawn once the Q phase is over
-            for j in range(own.size):
-                own[j] = -0.001 * (1.0 - uniform(rng))
-        if t == training and world.run_steps > 0:
-            run_step = -1  # the test phase starts a fresh run
-        if run_step < 0 or run_step == world.run_steps:
-            rx, ry, carrying = _lay_world(rng, world, food_pos, food_at, pred_x, pred_y, pred_pos)
-            x = _sense(world, food_pos, pred_pos, rx, ry, carrying)
-            run_step = 0
-        run_step += 1
+    @numba.njit(cache=True, nogil=True, _nrt=False)  # nogil: a worker's courier thread talks while a job runs
+    def run_job(rng, world, agents, method, gamma, q_steps, w_steps, test_steps, learnt, ground, visits, rows,
+                 suggested):  # fmt: skip
+        """The whole job; fills the tables and visits; returns (delivered, encounters) of the test.
 
-        # 1.-4. x (the last step's y unless the world was laid); the executed action
-        learning = t < training
-        if learning:
-            visits[x] += 1
-        for i in range(agents.n_agents):
-            rows[i] = w_offset[i] + state_map[i, x]
-        if t < q_steps or (code == MONOLITHIC and learning):
-            a = below(rng, N_ACTIONS)
-            k = -1
-        else:
+        ``rows`` and ``suggested`` are scratch (one entry per agent): each agent's
+        Q/W row for ``x`` and its suggestion ``a_i``.
+        """
+        Q, n_Q, Q_max, Q_arg, W, n_W = learnt
+        food_pos, food_at, pred_x, pred_y, pred_pos = ground
+        _, own, n_own, r_global = method
+        w_offset, state_map = agents.w_offset, agents.state_map
+        # SPEC's W uniform in [-0.001, 0), agent by agent, state by state, before the world is first laid
+        for j in range(W.size):
+            W[j] = -0.001 * (1.0 - uniform(rng))
+        run_step = -1  # steps taken in the current run; -1 = no run yet
+        rx = ry = carrying = x = 0
+        delivered = encounters = 0
+        training = q_steps + w_steps
+        for t in range(training + test_steps):
+            if t == q_steps and code == W_LEARNING_FULL:  # W_full(i, x), drawn once the Q phase is over
+                for j in range(own.size):
+                    own[j] = -0.001 * (1.0 - uniform(rng))
+            if t == training and world.run_steps > 0:
+                run_step = -1  # the test phase starts a fresh run
+            if run_step < 0 or run_step == world.run_steps:
+                rx, ry, carrying = _lay_world(rng, world, food_pos, food_at, pred_x, pred_y, pred_pos)
+                x = _sense(world, food_pos, pred_pos, rx, ry, carrying)
+                run_step = 0
+            run_step += 1
+
+            # 1.-4. x (the last step's y unless the world was laid); the executed action
+            learning = t < training
+            if learning:
+                visits[x] += 1
             for i in range(agents.n_agents):
-                suggested[i] = Q_arg[rows[i]]
-            a, k = _choose(code, learning, rng, x, rows, suggested, Q, Q_max, W, own)
+                rows[i] = w_offset[i] + state_map[i, x]
+            if t < q_steps or (code == MONOLITHIC and learning):
+                a = below(rng, N_ACTIONS)
+                k = -1
+            else:
+                if learning:  # each a_i as it stands before this step's updates, for the method's update
+                    for i in range(agents.n_agents):
+                        suggested[i] = Q_arg[rows[i]]
+                a, k = _choose(code, learning, rng, x, rows, Q, Q_max, Q_arg, W, own)
 
-        # SPEC 1 steps 2.-7. the world moves; 8. y, and whether the predator went out of sight
-        rx, ry, carrying, events = _step_world(rng, world, food_pos, food_at, pred_x, pred_y, pred_pos, rx, ry,
-                                               carrying, a)  # fmt: skip
-        y = _sense(world, food_pos, pred_pos, rx, ry, carrying)
-        if _p_of(x) != NONE and _p_of(y) == NONE:
-            events |= SHOOK_OFF_PREDATOR
+            # SPEC 1 steps 2.-7. the world moves; 8. y, and whether the predator went out of sight
+            rx, ry, carrying, events = _step_world(rng, world, food_pos, food_at, pred_x, pred_y, pred_pos, rx, ry,
+                                                   carrying, a)  # fmt: skip
+            y = _sense(world, food_pos, pred_pos, rx, ry, carrying)
+            if _p_of(x) != NONE and _p_of(y) == NONE:
+                events |= SHOOK_OFF_PREDATOR
 
-        # 5. learn: every agent's eq. 2 for a, then the method's own table; or score the test
-        if learning:
-            for i in range(agents.n_agents):
-                _update_q(Q, n_Q, Q_max, Q_arg, rows[i], a, _target(agents, Q_max, i, events, y, gamma))
-            if t >= q_steps or code == MONOLITHIC:
-                _learn_method(code, k, a, x, y, events, gamma, rows, suggested, agents, Q, Q_max, W, n_W, own,
-                              n_own, r_global)  # fmt: skip
-        else:
-            delivered += (events & DELIVERED_FOOD) != 0
-            encounters += (events & ENCOUNTERED_PREDATOR) != 0
-        x = y
-    return delivered, encounters
+            # 5. learn: every agent's eq. 2 for a, then the method's own table; or score the test
+            if learning:
+                for i in range(agents.n_agents):
+                    _update_q(Q, n_Q, Q_max, Q_arg, rows[i], a, _target(agents, Q_max, i, events, y, gamma))
+                if t >= q_steps or code == MONOLITHIC:
+                    _learn_method(code, k, a, x, y, events, gamma, rows, suggested, agents, Q, Q_max, W, n_W, own,
+                                  n_own, r_global)  # fmt: skip
+            else:
+                delivered += (events & DELIVERED_FOOD) != 0
+                encounters += (events & ENCOUNTERED_PREDATOR) != 0
+            x = y
+        return delivered, encounters
+
+    return run_job
+
+
+#: The loop of each method, compiled at the method's first job (then loaded from numba's cache).
+_LOOPS = tuple(_compile_loop(code) for code in range(len(METHODS)))
