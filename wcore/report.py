@@ -80,7 +80,7 @@ def _parse_slice(text: str) -> tuple[str, int]:
 def format_w_listing(job: Job, result: Result) -> str:
     """All W values of all agents, sorted descending, as in paper 4.3.2."""
     if job.training.method not in LEARNT_W:
-        return f"(no W listing: {job.training.method} learns no W_i(s_i))"
+        return f"(no W listing: {job.training.method} learns no W_i(s_i); its own tables are the result's tables)"
     visited = _visited_agent_states(job, result)
     entries = []
     for i, agent in enumerate(job.agents):

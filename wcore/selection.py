@@ -35,6 +35,12 @@ Where METHODS.md is underspecified, and what is done here
 - ``hierarchical-q``'s and ``monolithic-q``'s global reward ``r_G`` is summed over the
   executed action's events; ``shook_off_predator`` and the others do not enter it.
 - The optional ``min-worst-unhappiness-leaders`` variant (METHODS.md 6) is not offered.
+- METHODS.md 13 says that ``monolithic-q`` does not depend on the agents' rewards; on the
+  paper's systematic grid (one rewarded event per agent, r2 = r4 = r6 = 0) neither does
+  ``hierarchical-q``: its switch explores at random, so each agent's Q table is its reward
+  times one reward-free table and its suggestions are the same at every grid point.
+- No method takes an option (METHODS.md names none): ``training.method`` is a name, and
+  anything else is refused naming the field.
 """
 
 from __future__ import annotations
