@@ -38,7 +38,8 @@ Where METHODS.md is underspecified, and what is done here
 - METHODS.md 13 says that ``monolithic-q`` does not depend on the agents' rewards; on the
   paper's systematic grid (one rewarded event per agent, r2 = r4 = r6 = 0) neither does
   ``hierarchical-q``: its switch explores at random, so each agent's Q table is its reward
-  times one reward-free table and its suggestions are the same at every grid point.
+  times one reward-free table (up to rounding) and its suggestions are the same at every
+  grid point (measured: the same F and P at all 125).
 - No method takes an option (METHODS.md names none): ``training.method`` is a name, and
   anything else is refused naming the field.
 """
