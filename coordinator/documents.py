@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import statistics
+import sys
 from typing import Any
 
 from coordinator.store import Store
@@ -28,6 +29,7 @@ def sweep_summary(store: Store, sweep: Any) -> dict[str, Any]:
         "counts": store.counts(sweep["id"]),
         "created": sweep["created"],
         "finished": sweep["finished"],
+        "error": sweep["error"],  # why it failed (state "failed"), else None
     }
     if sweep["kind"] == "ga":
         summary["generation"] = store.current_generation(sweep["id"])
@@ -80,11 +82,21 @@ def _aggregate(point: int, results: list[Any]) -> dict[str, Any]:
     }
     for key in ("F", "P", "fitness"):
         values = [r[key] for r in results]
-        row[key] = statistics.fmean(values)
-        row[f"{key}_sd"] = statistics.stdev(values) if len(values) > 1 else 0.0
+        row[key], row[f"{key}_sd"] = _mean_sd(values)
     shares = [json.loads(r["ownership"]) for r in results]
     row["ownership"] = [statistics.fmean(column) for column in zip(*shares)]
     return row
+
+
+def _mean_sd(values: list[float]) -> tuple[float, float]:
+    """Mean and sample standard deviation, finite for any finite values (scaled where the plain
+    sums would overflow: results with fitness near 1e308 are legal when the weights are huge)."""
+    scale = max(abs(v) for v in values) or 1.0
+    if scale < 1e150:  # the plain formulas, exact as before
+        return statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else 0.0
+    scaled = [v / scale for v in values]
+    sd = statistics.stdev(scaled) * scale if len(values) > 1 else 0.0
+    return statistics.fmean(scaled) * scale, min(sd, sys.float_info.max)
 
 
 def _varying(config: dict[str, Any]) -> list[str]:

@@ -2,7 +2,10 @@
 
 ``queued -> leased -> done``, with ``leased -> queued`` on a failed attempt
 (the job raised, its lease lapsed, or its worker vanished) while attempts
-remain, and ``leased -> failed`` when they are spent.  Every transition is made
+remain, and ``leased -> failed`` when they are spent.  A result that arrives
+after its lease ended is still stored while no other worker holds the job
+(``queued -> done``, ``failed -> done``): a job that did finish is not lost to
+a network blip.  ``queued -> cancelled`` when its sweep fails.  Every transition is made
 by :mod:`coordinator.store`, in one transaction each; the attempt count lives
 in the store, not in any worker's memory; a failed attempt waits
 ``wire.backoff.compute_backoff(attempts)`` before its job is leased again.
@@ -16,6 +19,7 @@ from enum import StrEnum
 class SweepState(StrEnum):
     RUNNING = "running"  # its jobs are queued, leased or still to be made (a grid's next chunk, a GA's next generation)
     DONE = "done"  # every job ended (done or failed); nothing more will be queued
+    FAILED = "failed"  # its driver could not go on (the error is kept); its queued jobs were cancelled
 
 
 class JobState(StrEnum):
@@ -23,6 +27,7 @@ class JobState(StrEnum):
     LEASED = "leased"  # held by exactly one worker until its lease deadline
     DONE = "done"  # its one result is stored
     FAILED = "failed"  # every attempt failed; the last error is kept
+    CANCELLED = "cancelled"  # never to run: its sweep failed
 
 
 class AttemptState(StrEnum):

@@ -8,6 +8,24 @@ writer.  A lease, renewal or release is one transaction; a batch of outcomes
 is one transaction for the results it stores (a refused outcome is counted
 apart), and the reply is sent only after it commits.  Between messages the
 same thread ends lapsed leases and advances sweeps (:meth:`tick`).
+
+What the coordinator promises against faults and hostile peers:
+
+- Time is the wall clock at start plus the monotonic clock since (a jump of the
+  system clock moves no deadline).  A lease lapses only when no renewal of it
+  can still be waiting: the cutoff is the arrival of the oldest message not yet
+  handled, so a long handler never lapses leases whose renewals are queued.
+- A lease's deadline is stored and survives a restart unchanged (restarts never
+  stack grace); a lease whose worker shows no liveliness token within
+  :data:`RECONNECT_GRACE` of a start lapses.
+- Leases go only to workers whose liveliness token is alive, and results are
+  taken only from them (others are told to retry).
+- Any exception while advancing a sweep fails that sweep, with the error, and
+  the coordinator and every other sweep carry on.
+- An outcome refused for good under its sender's current lease fails that
+  attempt with the reason (the job is retried or failed, visibly), so a worker
+  can drop it; a result computed by another code version than its sweep's is
+  refused so.
 """
 
 from __future__ import annotations
@@ -25,7 +43,7 @@ import zenoh
 
 from coordinator import ga_driver, grid_driver
 from coordinator.documents import job_document, status_document, sweep_report
-from coordinator.store import Store, StoreError
+from coordinator.store import CoordinatorLock, Store, StoreError
 from wcore import codec
 from wcore.job import Job
 from wcore.sweep import SweepConfig, parse_sweep, parse_sweep_text
@@ -35,24 +53,35 @@ from wire.zconf import ZenohOptions
 
 log = logging.getLogger("wsweep.coordinator")
 
-#: Zenoh clients retry a lost router every 1 to 4 s: leases found at start get this much more time.
+#: Zenoh clients retry a lost router every 1 to 4 s: after a start, a lease whose worker shows no
+#: liveliness token for this long lapses.
 RECONNECT_GRACE = 10.0
+#: How soon a worker whose liveliness token is not seen yet should ask again for leases.
+UNSEEN_RETRY = 0.2
+
+
+def steady_clock() -> Callable[[], float]:
+    """Seconds since the epoch that never jump: the wall clock at start plus the monotonic clock since."""
+    wall, mono = time.time(), time.monotonic()
+    return lambda: wall + (time.monotonic() - mono)
 
 
 class Coordinator:
     """Serves the protocol of :mod:`wire.protocol` from a store file."""
 
     def __init__(self, db_path: str, zenoh_options: ZenohOptions, *, lease_seconds: float = 30.0,
-                 tick_seconds: float = 0.25, clock: Callable[[], float] = time.time):
+                 tick_seconds: float = 0.25, clock: Callable[[], float] | None = None):
         self.db_path = db_path
         self.zenoh_options = zenoh_options
         self.lease_seconds = lease_seconds
         self.tick_seconds = tick_seconds
-        self.clock = clock
-        self.inbox: queue.Queue = queue.Queue()
+        self.clock = clock or steady_clock()
+        self.inbox: queue.Queue = queue.Queue()  # (key, query or sample, arrival time)
         self.workers: set[str] = set()
-        self.configs: dict[int, SweepConfig | None] = {}
-        self.shape_jobs: dict[int, Job] = {}  # per sweep: a job its results must fit (see _job_of)
+        self.configs: dict[int, SweepConfig] = {}
+        self.shape_jobs: dict[int, tuple[Job, str | None]] = {}  # per sweep: see _job_of
+        self.lock: CoordinatorLock | None = None
+        self._grace_until: float | None = None  # until then, leases of workers not seen yet are kept
         self.stopping = threading.Event()
         self.ready = threading.Event()
         self.store: Store | None = None
@@ -72,10 +101,16 @@ class Coordinator:
         self.inbox.put(None)
 
     def serve(self) -> None:
-        """Open the store and the session, and serve until :meth:`stop`."""
-        self.store = Store(self.db_path, create=True)
+        """Take the store's lock, open the store and the session, and serve until :meth:`stop`."""
+        self.store = Store(self.db_path, create=True)  # refuses a store it cannot use, saying why
         try:
-            self._resume()
+            listen = ", ".join(self.zenoh_options.listen) or "no endpoint"
+            self.lock = CoordinatorLock(self.db_path, f"coordinator listening on {listen}")
+        except BaseException:
+            self.store.close()
+            raise
+        try:
+            self._grace_until = self.clock() + RECONNECT_GRACE
             with zenoh.open(self.zenoh_options.to_config()) as session:
                 self.session = session
                 entities = [session.declare_queryable(key, self._enqueue_query(key)) for key in self._handlers]
@@ -92,14 +127,21 @@ class Coordinator:
                 self._drain()
         finally:
             self.store.close()
+            self.lock.release()
 
     # -- the loop -----------------------------------------------------------------
 
     def _enqueue_query(self, key: str) -> Callable[[zenoh.Query], None]:
-        return lambda query: self.inbox.put((key, query))
+        return lambda query: self.inbox.put((key, query, self.clock()))
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
-        self.inbox.put(("liveliness", sample))
+        self.inbox.put(("liveliness", sample, self.clock()))
+
+    def _oldest_waiting(self) -> float | None:
+        """When the oldest message still in the inbox arrived."""
+        with self.inbox.mutex:
+            waiting = [item[2] for item in self.inbox.queue if item is not None][:1]
+        return waiting[0] if waiting else None
 
     def _loop(self) -> None:
         next_tick = 0.0
@@ -113,7 +155,7 @@ class Coordinator:
             except queue.Empty:
                 continue
             if item is not None:
-                self._dispatch(*item)
+                self._dispatch(item[0], item[1])
 
     def _drain(self) -> None:
         """Finish every query still waiting, so no querier hangs on a stopped coordinator."""
@@ -124,7 +166,7 @@ class Coordinator:
                 return
             if item is not None and item[0] != "liveliness":
                 with item[1] as query:
-                    query.reply_err(p.encode_error("the coordinator is stopping"))
+                    query.reply_err(p.encode_error("the coordinator is stopping", retry=True))
 
     def _survive_store_fault(self, work: Callable[..., None], *args: Any) -> None:
         """Work outside a request: a store locked past its busy timeout (or another store fault)
@@ -146,51 +188,63 @@ class Coordinator:
                 reply = self._handlers[key](request)
             except (p.ProtocolError, JobError) as exc:
                 self._survive_store_fault(self.store.count, "rejected_messages")
-                log.warning("rejected %s: %s", key, exc)
+                log.warning("rejected %s: %.500s", key, exc)
                 query.reply_err(p.encode_error(str(exc)))
                 return
-            except Exception as exc:  # a bug or a store fault: tell the client, keep serving
+            except (p.NotNowError, StoreError) as exc:  # not now: the sender tries again
+                log.info("deferred %s: %s", key, exc)
+                query.reply_err(p.encode_error(str(exc), retry=True))
+                return
+            except Exception as exc:  # a bug: tell the client, keep serving
                 log.error("error handling %s: %s", key, traceback.format_exc())
-                query.reply_err(p.encode_error(f"coordinator error: {exc}"))
+                query.reply_err(p.encode_error(f"coordinator error: {exc}", retry=True))
                 return
             query.reply(key, reply.encode() if isinstance(reply, p.Message) else p.encode(reply))
 
     def tick(self, now: float) -> None:
         """Periodic work: end leases past their deadline, advance and finish sweeps."""
-        lapsed = self.store.lapse(expired_before=now, reason="lease timed out", now=now)
+        oldest = self._oldest_waiting()
+        cutoff = now if oldest is None else min(now, oldest)  # a renewal that came in time is applied first
+        lapsed = self.store.lapse(expired_before=cutoff, reason="lease timed out", now=now)
+        if self._grace_until is not None and now >= self._grace_until:
+            lapsed += self._lapse_unseen(now)
+            self._grace_until = None
         if lapsed:
-            log.info("%d lease(s) timed out; jobs back in the queue", len(lapsed))
+            log.info("%d lease(s) ended; jobs back in the queue", len(lapsed))
             self._wake()
         self._advance_sweeps()
 
-    def _resume(self) -> None:
-        """On start: give leases held before a restart a full lease, plus the time their workers
-        take to reconnect, to be renewed."""
-        self.store.resume_leases(self.clock() + self.lease_seconds + RECONNECT_GRACE)
+    def _lapse_unseen(self, now: float) -> list[int]:
+        """After a start's grace: the leases of workers whose liveliness token never showed."""
+        lapsed = []
+        for worker in set(self.store.leases_held()) - self.workers:
+            lapsed += self.store.lapse(worker=worker, reason=f"worker {worker} did not come back within "
+                                       f"{RECONNECT_GRACE:g} s of the coordinator's start", now=now)
+        return lapsed
 
     def _advance_sweeps(self) -> None:
-        """Let each running sweep queue what comes next (a grid's next chunk, a GA's next generation)."""
-        for sweep in self.store.running_sweeps():
-            config = self._config(sweep)
-            if config is None:
-                continue
-            driver = ga_driver if sweep["kind"] == "ga" else grid_driver
-            if driver.advance(self.store, sweep, config, self.clock()):
-                self._wake()
+        """Let each running sweep queue what comes next (a grid's next chunk, a GA's next generation).
 
-    def _config(self, sweep: Any) -> SweepConfig | None:
-        """A running sweep's parsed config, parsed once; None (logged once) if it no longer validates.
-
-        A store written by an older wsweep may hold a config that today's checks refuse;
-        that sweep is left as it is, and the others carry on.
+        A sweep whose config or driver raises is failed with the error; the others carry on.
         """
-        if sweep["id"] not in self.configs:
+        for sweep in self.store.running_sweeps():
             try:
-                self.configs[sweep["id"]] = parse_sweep(json.loads(sweep["config"]))
-            except (JobError, ValueError) as exc:
-                log.error("sweep %d (%s) is not advanced: its stored config no longer validates: %s",
-                          sweep["id"], sweep["name"], exc)
-                self.configs[sweep["id"]] = None
+                config = self._config(sweep)
+                driver = ga_driver if sweep["kind"] == "ga" else grid_driver
+                if driver.advance(self.store, sweep, config, self.clock()):
+                    self._wake()
+            except StoreError:
+                raise  # the store, not the sweep: tried again at the next tick
+            except Exception:
+                error = traceback.format_exc()[-p.MAX_ERROR_TEXT:]
+                log.error("sweep %d (%s) failed: %s", sweep["id"], sweep["name"], error)
+                cancelled = self.store.fail_sweep(sweep["id"], error, self.clock())
+                log.error("sweep %d: %d queued job(s) cancelled; the other sweeps carry on", sweep["id"], cancelled)
+
+    def _config(self, sweep: Any) -> SweepConfig:
+        """A running sweep's parsed config, parsed once (a config that no longer validates raises)."""
+        if sweep["id"] not in self.configs:
+            self.configs[sweep["id"]] = parse_sweep(json.loads(sweep["config"]))
         return self.configs[sweep["id"]]
 
     def _wake(self) -> None:
@@ -210,6 +264,8 @@ class Coordinator:
     # -- worker messages ------------------------------------------------------------
 
     def _on_lease(self, request: p.LeaseRequest) -> p.LeaseReply:
+        if request.worker not in self.workers:  # no token (yet): nothing to lease, ask again soon
+            return p.LeaseReply((), self.lease_seconds, UNSEEN_RETRY)
         now = self.clock()
         leases = self.store.lease(request.worker, request.max, self.lease_seconds, now)
         retry_after = 0.0
@@ -230,53 +286,67 @@ class Coordinator:
         return p.ReleaseReply(released)
 
     def _on_result(self, request: p.ResultRequest) -> p.ResultReply:
+        if request.worker not in self.workers:
+            raise p.NotNowError(f"result: worker {request.worker!r:.80} has no liveliness token (yet); send again")
         checked = [self._check_outcome(raw, k) for k, raw in enumerate(request.outcomes)]
-        valid = [outcome for outcome, _ in checked if outcome is not None]
-        acks = iter(self.store.record_outcomes(request.worker, valid, self.clock()))
+        acks = iter(self.store.record_outcomes(request.worker, [o for o, reason in checked if not reason],
+                                               self.clock()))
+        # A refused outcome that names its lease fails that attempt with the reason, if the lease is the
+        # sender's current one: the job is retried (or failed) visibly, and the worker may drop it.
+        self.store.fail_refused(request.worker, [(o.lease, o.job_id, f"result refused: {reason}")
+                                                 for o, reason in checked if reason and o is not None], self.clock())
         answers = []
-        for raw, (outcome, reason) in zip(request.outcomes, checked):
-            if outcome is None:
+        for outcome, reason in checked:
+            if reason:
                 self.store.count("rejected_outcomes")
-                job_id = raw.get("job_id") if isinstance(raw, dict) else None
-                job_id = job_id if isinstance(job_id, int) and not isinstance(job_id, bool) else None
-                answers.append(p.AckItem(job_id, p.Ack.REJECTED, reason))
+                answers.append(p.AckItem(outcome.job_id if outcome is not None else None, p.Ack.REJECTED, reason))
             else:
                 answers.append(p.AckItem(outcome.job_id, next(acks)))
         self._advance_sweeps()
         return p.ResultReply(tuple(answers))
 
     def _check_outcome(self, raw: Any, k: int) -> tuple[p.Outcome | None, str]:
-        """``(outcome, "")`` for a well-formed outcome, else ``(None, reason)``.
+        """``(outcome, "")`` for a well-formed outcome; ``(outcome or None, reason)`` for one refused
+        (the outcome when it names a lease and a job, to record the refusal under that lease).
 
         A result must be a well-formed :class:`~wcore.job.Result` in its compact
         form (finite numbers throughout) whose tables fit the stored job it claims
-        to be for.  An outcome for no such job is left to the store, which rejects
-        it as an unknown lease.
+        to be for, computed by the code version its sweep was submitted under.
+        An outcome for no such job is left to the store, which rejects it as an
+        unknown lease.
         """
         what = f"result.outcomes[{k}]"
+        outcome = None
         try:
             outcome = p.Outcome.parse(raw, what)
             if outcome.result is not None:
-                codec.check_wire(outcome.result, self._job_of(outcome.job_id))
+                job, version = self._job_of(outcome.job_id)
+                codec.check_wire(outcome.result, job)
+                if version is not None and outcome.result["code_version"] != version:
+                    raise JobError("result.code_version", f"computed by wsweep {outcome.result['code_version']!r:.40}"
+                                   f", but its sweep runs wsweep {version}: a mixed cluster is refused")
             return outcome, ""
         except p.ProtocolError as exc:
             reason = str(exc)
+            outcome = _named_outcome(raw)
         except JobError as exc:
             reason = f"{what}.{exc}"
-        log.warning("rejected outcome: %s", reason)
-        return None, reason
+        log.warning("rejected outcome: %.500s", reason)
+        return outcome, reason
 
-    def _job_of(self, job_id: int) -> Job | None:
-        """A job of the sweep of job ``job_id`` (None if there is no such job): what its result must fit.
+    def _job_of(self, job_id: int) -> tuple[Job | None, str | None]:
+        """A job of the sweep of job ``job_id`` — what its result must fit — and the sweep's code
+        version; (None, None) if there is no such job.
 
         The jobs of a sweep differ in rewards, world, training or seed, never in
         their agents' senses, so one parsed job per sweep serves every result.
         """
         sweep_id = self.store.job_sweep(job_id)
         if sweep_id is None:
-            return None
+            return None, None
         if sweep_id not in self.shape_jobs:
-            self.shape_jobs[sweep_id] = Job.from_dict(self.store.job_spec(job_id))
+            self.shape_jobs[sweep_id] = (Job.from_dict(self.store.job_spec(job_id)),
+                                         self.store.sweep_code_version(sweep_id))
         return self.shape_jobs[sweep_id]
 
     # -- user messages ------------------------------------------------------------
@@ -309,3 +379,12 @@ def submit_sweep(store: Store, config: SweepConfig, source: str, now: float) -> 
     """Store a validated sweep and its first jobs; returns its id."""
     driver = ga_driver if config.kind == "ga" else grid_driver
     return driver.start(store, config, source, now)
+
+
+def _named_outcome(raw: Any) -> p.Outcome | None:
+    """A malformed outcome's lease and job, if it names them well enough to record its refusal."""
+    if isinstance(raw, dict) and isinstance(raw.get("lease"), str) and 0 < len(raw["lease"]) <= p.MAX_ID:
+        job_id = raw.get("job_id")
+        if isinstance(job_id, int) and not isinstance(job_id, bool) and job_id >= 1:
+            return p.Outcome(raw["lease"], job_id)
+    return None

@@ -10,8 +10,10 @@ store from a newer wsweep is refused, never written.
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
+import socket
 import sqlite3
 import time
 import uuid
@@ -21,6 +23,7 @@ from dataclasses import dataclass
 from typing import Any
 from urllib.request import pathname2url
 
+import wcore
 from coordinator.lifecycle import AttemptState, JobState, SweepState
 from wire.backoff import compute_backoff
 from wire.protocol import Ack, Outcome
@@ -102,6 +105,12 @@ MIGRATIONS: tuple[str, ...] = (
     -- Grid sweeps queue their jobs a chunk at a time: points whose jobs are in the store.
     -- NULL: every job was stored at submission.
     ALTER TABLE sweeps ADD COLUMN materialized INTEGER;
+    """,
+    """
+    -- Why a sweep failed (a traceback), and the code version it was submitted under:
+    -- results computed by another version are refused, not silently merged.
+    ALTER TABLE sweeps ADD COLUMN error TEXT;
+    ALTER TABLE sweeps ADD COLUMN code_version TEXT;
     """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
@@ -254,13 +263,27 @@ class Store:
 
     def insert_sweep(self, name: str, kind: str, config: dict[str, Any], source: str, total: int, now: float,
                      materialized: int | None = None) -> int:
-        """Inside a transaction: a new running sweep; returns its id."""
+        """Inside a transaction: a new running sweep, its results to be computed by this code version."""
         cur = self.db.execute(
-            "INSERT INTO sweeps (name, kind, config, source, state, total, created, materialized)"
-            " VALUES (?,?,?,?,?,?,?,?)",
-            (name, kind, json.dumps(config), source, SweepState.RUNNING, total, now, materialized),
+            "INSERT INTO sweeps (name, kind, config, source, state, total, created, materialized, code_version)"
+            " VALUES (?,?,?,?,?,?,?,?,?)",
+            (name, kind, json.dumps(config), source, SweepState.RUNNING, total, now, materialized, wcore.__version__),
         )
         return cur.lastrowid
+
+    def fail_sweep(self, sweep_id: int, error: str, now: float) -> int:
+        """A sweep that cannot go on (its driver raised): failed with the error, its queued jobs
+        cancelled (leased ones may still deliver).  One transaction; returns the jobs cancelled."""
+        with self.transaction() as db:
+            db.execute("UPDATE sweeps SET state = ?, error = ?, finished = ? WHERE id = ? AND state = ?",
+                       (SweepState.FAILED, error, now, sweep_id, SweepState.RUNNING))
+            return db.execute("UPDATE jobs SET state = ?, updated = ? WHERE sweep_id = ? AND state = ?",
+                              (JobState.CANCELLED, now, sweep_id, JobState.QUEUED)).rowcount
+
+    def sweep_code_version(self, sweep_id: int) -> str | None:
+        """The code version a sweep was submitted under (None for sweeps stored before it was kept)."""
+        row = self.db.execute("SELECT code_version FROM sweeps WHERE id = ?", (sweep_id,)).fetchone()
+        return None if row is None else row[0]
 
     def set_materialized(self, sweep_id: int, points: int) -> None:
         """Inside a transaction: the grid's first ``points`` points now have their jobs stored."""
@@ -354,10 +377,10 @@ class Store:
                     lost.append(lease)
         return lost
 
-    def resume_leases(self, deadline: float) -> int:
-        """On a coordinator's start: every lease found gets ``deadline`` to be renewed; returns how many."""
-        with self.transaction() as db:
-            return db.execute("UPDATE jobs SET deadline = ? WHERE state = ?", (deadline, JobState.LEASED)).rowcount
+    def leases_held(self) -> dict[str, int]:
+        """The workers holding leases now, with how many each holds."""
+        return dict(self.db.execute("SELECT worker, COUNT(*) FROM jobs WHERE state = ? GROUP BY worker",
+                                    (JobState.LEASED,)).fetchall())
 
     def next_ready_time(self) -> float | None:
         """When the next queued job becomes ready (its backoff ends), if any is queued."""
@@ -404,23 +427,28 @@ class Store:
         """Store a batch of a worker's outcomes in one transaction; one Ack per outcome.
 
         Each outcome's result (if any) was already checked against its job.  A
-        result is stored only under its job's current lease, so a job never has
-        two results; anything else is counted and ignored.
+        result is stored under its job's current lease, or after that lease
+        lapsed while no other worker holds the job (queued again, or failed):
+        so a job never has two results, and a job that did finish is not lost
+        to a network blip.  Anything else is counted and ignored.
         """
         now = time.time() if now is None else now
         acks = []
         with self.transaction() as db:
             for outcome in outcomes:
                 lease, job_id = outcome.lease, outcome.job_id
-                attempt = db.execute("SELECT job_id, worker FROM attempts WHERE lease = ?", (lease,)).fetchone()
+                attempt = db.execute("SELECT job_id, worker, outcome FROM attempts WHERE lease = ?",
+                                     (lease,)).fetchone()
                 job = db.execute("SELECT state, lease, sweep_id FROM jobs WHERE id = ?", (job_id,)).fetchone()
                 if attempt is None or job is None or attempt["job_id"] != job_id or attempt["worker"] != worker:
                     ack = Ack.REJECTED
                 elif job["state"] == JobState.DONE:
                     ack = Ack.DUPLICATE
-                elif job["lease"] != lease:
-                    ack = Ack.LATE
-                elif outcome.result is not None:
+                elif job["lease"] != lease and not (outcome.result is not None and job["lease"] is None
+                                                    and job["state"] in (JobState.QUEUED, JobState.FAILED)
+                                                    and attempt["outcome"] == AttemptState.LAPSED):
+                    ack = Ack.LATE  # an error; a result while another worker holds the job, or after a release
+                elif outcome.result is not None:  # under its lease, or late with no one else holding the job
                     result = outcome.result
                     db.execute(
                         "INSERT INTO results (job_id, sweep_id, F, P, fitness, ownership, body, worker, stored)"
@@ -443,9 +471,28 @@ class Store:
                 acks.append(ack)
         return acks
 
+    def fail_refused(self, worker: str, refused: list[tuple[str, int, str]], now: float | None = None) -> None:
+        """Outcomes refused for good, as ``(lease, job_id, reason)``: each fails its attempt with the
+        reason when the lease is the worker's current lease of that job (one transaction); others
+        change nothing."""
+        if not refused:
+            return
+        now = time.time() if now is None else now
+        with self.transaction() as db:
+            for lease, job_id, reason in refused:
+                if db.execute("SELECT 1 FROM jobs WHERE id = ? AND lease = ? AND worker = ?",
+                              (job_id, lease, worker)).fetchone():
+                    self._fail_attempt(job_id, lease, AttemptState.ERROR, reason, now)
+
     def _fail_attempt(self, job_id: int, lease: str, outcome: AttemptState, error: str, now: float) -> None:
-        """A failed attempt (inside a transaction): back to the queue after a backoff, or failed."""
-        row = self.db.execute("SELECT attempts, max_attempts FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        """A failed attempt (inside a transaction): back to the queue after a backoff, or failed.
+
+        Only the job's current lease ends so: the update re-checks the lease and the state.
+        """
+        row = self.db.execute("SELECT attempts, max_attempts FROM jobs WHERE id = ? AND lease = ? AND state = ?",
+                              (job_id, lease, JobState.LEASED)).fetchone()
+        if row is None:
+            return
         if row["attempts"] >= row["max_attempts"]:
             self.db.execute(
                 "UPDATE jobs SET state = ?, lease = NULL, deadline = NULL, error = ?, updated = ? WHERE id = ?",
@@ -607,6 +654,38 @@ class Store:
         """Every row of every table but the counters, in insertion order: to check that nothing changed."""
         return {table: [tuple(row) for row in self.db.execute(f"SELECT * FROM {table} ORDER BY rowid")]
                 for table in ("sweeps", "jobs", "attempts", "results", "generations")}
+
+
+class CoordinatorLock:
+    """One coordinator per store: an exclusive lock on ``<store>.lock``, held while the coordinator runs.
+
+    The lock file says who holds it (host, process, endpoints, since when), so a
+    second coordinator is refused with a message naming the first.  The
+    operating system releases the lock when its holder dies, however it dies.
+    """
+
+    def __init__(self, store_path: str, holder: str):
+        self.path = f"{store_path}.lock"
+        try:
+            self.file = open(self.path, "a+", encoding="utf-8")  # noqa: SIM115 - held until release()
+        except OSError as exc:
+            raise StoreError(f"{store_path!r}: cannot open its lock file {self.path!r}: {exc.strerror}") from None
+        try:
+            fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self.file.seek(0)
+            first = self.file.read().strip() or "another process"
+            self.file.close()
+            raise StoreError(f"{store_path!r} is served by another coordinator: {first}; stop it first, "
+                             "or give this one another --db") from None
+        self.file.seek(0)
+        self.file.truncate()
+        self.file.write(f"{holder}, pid {os.getpid()} on {socket.gethostname()}, since "
+                        f"{time.strftime('%Y-%m-%d %H:%M:%S')}\n")
+        self.file.flush()
+
+    def release(self) -> None:
+        self.file.close()
 
 
 def _explain(exc: sqlite3.DatabaseError) -> str:

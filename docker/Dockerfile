@@ -9,17 +9,18 @@ ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 NUMBA_CACHE_DIR=/tmp/numba-cach
 WORKDIR /src
 COPY pyproject.toml README.md ./
 COPY wcore wcore
+COPY wire wire
 COPY coordinator coordinator
 COPY worker worker
 COPY wsweep wsweep
 RUN pip install --no-cache-dir . && rm -rf /src
 
 COPY configs /opt/wsweep/configs
-RUN useradd --create-home --uid 1000 wsweep && mkdir /data && chown wsweep /data
+RUN useradd --create-home --uid 1000 wsweep && mkdir /data /secrets && chown wsweep /data /secrets
 USER wsweep
 WORKDIR /data
 
-# 7447: the coordinator's own Zenoh router, when it is the one that listens.
+# 7447: the coordinator's own Zenoh router.
 EXPOSE 7447
 ENTRYPOINT ["wsweep"]
 CMD ["--help"]

@@ -48,7 +48,12 @@ class LanCluster:
         self.user_host = lab.add_host("desk")
         self.endpoint = f"tcp/{self.coordinator_host.address}:{PORT}"
         self.connect = ["--connect", self.endpoint, "--no-multicast-scouting"]
+        self.secrets = Path(f"{self.db}.secrets")  # made by the coordinator: it listens on the LAN
         self.worker_ids: dict[str, str] = {}
+
+    def role(self, name: str) -> list[str]:
+        """The flags of a command run with a role's credentials."""
+        return [*self.connect, "-c", str(self.secrets / f"{name}.json5")]
 
     def start(self) -> None:
         """The coordinator and one worker process on each worker host; returns once all are connected."""
@@ -56,8 +61,9 @@ class LanCluster:
                        ["-m", "wsweep", "coordinator", "--listen", self.endpoint, "--no-multicast-scouting",
                         "--db", self.db, "--lease-seconds", str(LEASE_SECONDS), "-v"],
                        "coordinator.log", cwd=ROOT)
+        wait_for(lambda: (self.secrets / "worker.json5").exists(), 60, 0.1, "the coordinator's credentials")
         for host in self.worker_hosts:
-            self.lab.spawn(host, ["-m", "wsweep", "worker", *self.connect, "--procs", "1", "-v"],
+            self.lab.spawn(host, ["-m", "wsweep", "worker", *self.role("worker"), "--procs", "1", "-v"],
                            f"{host.name}.log", cwd=ROOT)
         for host in self.worker_hosts:
             self.worker_ids[host.name] = wait_for(lambda h=host: self._started_id(h), 120, 0.2,
@@ -76,13 +82,13 @@ class LanCluster:
     def submit(self, config: dict[str, Any]) -> int:
         path = self.tmp / "sweep.yaml"
         path.write_text(json.dumps(config))
-        proc = self.wsweep("submit", str(path), *self.connect)
+        proc = self.wsweep("submit", str(path), *self.role("user"))
         assert proc.returncode == 0, proc.stderr
         return int(proc.stdout.strip().splitlines()[-1])
 
     def status(self) -> dict[str, Any]:
         """``wsweep status --json`` over the LAN; an empty document if the coordinator does not answer."""
-        proc = self.wsweep("status", "--json", *self.connect)
+        proc = self.wsweep("status", "--json", *self.role("user"))
         return json.loads(proc.stdout) if proc.returncode == 0 else {"sweeps": [], "workers": [], "counters": {}}
 
     def store(self) -> Store:

@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 import zenoh
 
+import wcore
 from coordinator.store import Store
 from tests.service_helpers import Cluster, tiny_grid
 from wire import protocol as p
@@ -87,7 +88,7 @@ def fake_result(**changes: Any) -> dict[str, Any]:
         "F": 1.5, "P": 0.1, "fitness": 1.4, "delivered": 15, "encounters": 1,
         "ownership": [50.0, 30.0, 20.0], "owners": [k % 3 for k in range(2000)], "visits": [1] * 2000,
         "W": [[-0.5] * n for n in AGENT_STATES], "Q": [[[0.25] * 9 for _ in range(n)] for n in AGENT_STATES],
-        "seconds": 0.01, "steps_per_second": 1e6, "code_version": "forged", "engine": "kernel",
+        "seconds": 0.01, "steps_per_second": 1e6, "code_version": wcore.__version__, "engine": "kernel",
     }
     result.update(changes)
     result["owners"] = pack(result["owners"], "<i1", deflate=True)
@@ -200,7 +201,27 @@ def test_puts_on_the_query_keys_are_ignored(cluster, sweep):
     assert counters(cluster) == before and snapshot(cluster) == stored
 
 
+def test_leases_go_only_to_workers_with_a_liveliness_token(cluster, sweep):
+    before, stored = counters(cluster), snapshot(cluster)
+    ok, reply = ask(cluster, p.KEY_LEASE, message(worker="no-token", max=3))
+    assert ok and reply["leases"] == [] and reply["retry_after"] > 0, reply
+    ok, reply = ask(cluster, p.KEY_RESULT, message(worker="no-token", outcomes=[]))
+    assert not ok and reply["retry"] is True and "no liveliness token" in reply["error"], reply
+    assert counters(cluster) == before and snapshot(cluster) == stored
+
+
 def test_forged_results_are_refused_and_counted(cluster, sweep):
+    tokens = [cluster.session.liveliness().declare_token(p.worker_key(w)) for w in ("forger-a", "forger-b")]
+    wait_for(lambda: {"forger-a", "forger-b"} <= set(cluster.service.status(None)["workers"]), 10,
+             what="the forgers' tokens")
+    try:
+        check_forged_results(cluster)
+    finally:
+        for token in tokens:
+            token.undeclare()
+
+
+def check_forged_results(cluster: Cluster) -> None:
     ok, reply = ask(cluster, p.KEY_LEASE, message(worker="forger-a", max=3))
     assert ok and len(reply["leases"]) == 3, reply
     (l1, j1), (l2, j2), (l3, j3) = ((lease["lease"], lease["job_id"]) for lease in reply["leases"])
@@ -260,6 +281,7 @@ def test_forged_results_are_refused_and_counted(cluster, sweep):
         ({"lease": l1, "job_id": j1, "result": fake_result(delivered=True)}, "result.delivered"),
         ({"lease": l1, "job_id": j1, "result": fake_result(engine={"a": 1})}, "result.engine"),
         ({"lease": l1, "job_id": j1, "result": fake_result(ownership=[50.0, "30", 20.0])}, "result.ownership[1]"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(code_version="0.0.9")}, "a mixed cluster is refused"),
     ]
     acks = send("forger-a", *(outcome for outcome, _ in bad))
     assert len(acks) == len(bad)
@@ -269,16 +291,24 @@ def test_forged_results_are_refused_and_counted(cluster, sweep):
 
     assert delta(before, counters(cluster)) == {"rejected_outcomes": 4 + len(bad), "duplicate_outcomes": 2,
                                                 "late_outcomes": 1}
-    assert snapshot(cluster) == stored  # j1 still leased to forger-a, j2's one result, j3 queued
+    # The first refused outcome that names forger-a's current lease of j1 failed that attempt, with the
+    # reason: j1 is queued again (the worker may drop what was refused); nothing else changed.
+    after = snapshot(cluster)
+    assert {t: rows for t, rows in after.items() if t not in ("jobs", "attempts")} == \
+        {t: rows for t, rows in stored.items() if t not in ("jobs", "attempts")}
+    job = cluster.service.job(j1)
+    assert job["state"] == "queued" and job["error"].startswith("result refused: result.outcomes[3]"), job
+    changed = [row for row in after["jobs"] if row not in stored["jobs"]]
+    assert [row[0] for row in changed] == [j1]
     assert cluster.coordinator.poll() is None
-    assert ask(cluster, p.KEY_RELEASE, message(worker="forger-a", leases=[l1])) == (True, {"v": 1, "released": 1})
+    assert ask(cluster, p.KEY_RELEASE, message(worker="forger-a", leases=[l1])) == (True, {"v": 1, "released": 0})
 
 
 def test_the_coordinator_still_completes_sweeps(cluster, sweep):
     before = counters(cluster)
     cluster.start_worker()
     status = cluster.wait_done(sweep, 90)
-    assert status["counts"] == {"queued": 0, "leased": 0, "done": 4, "failed": 0}
+    assert status["counts"] == {"queued": 0, "leased": 0, "done": 4, "failed": 0, "cancelled": 0}
     second = cluster.submit(tiny_grid(grid={"rewards.r1": [0.5]}, name="after"))
     assert cluster.wait_done(second, 60)["counts"]["done"] == 1
     wait_for(lambda: counters(cluster) == before, 5, what="no new rejections")  # a normal run refuses nothing

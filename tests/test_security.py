@@ -25,6 +25,7 @@ import zenoh
 from coordinator.store import Store
 from tests.certs import OPENSSL, Identity, make_ca, make_leaf
 from tests.service_helpers import ROOT, Cluster, tiny_grid, wsweep
+from wcore.validate import JobError
 from wire import protocol as p
 from wire.zconf import ZenohOptions
 from wsweep.client import RemoteService, ServiceError, connect
@@ -223,9 +224,10 @@ def test_only_clients_with_credentials_submit_work_and_read(secure):
                     lambda: forged_result(outsider), lambda: outsider.results("latest")):
             with pytest.raises(ServiceError, match="no coordinator answered"):
                 ask()
-    # The same forged result from an admitted session is answered (and ignored: no such lease).
-    (ack,) = forged_result(c.service)["acks"]
-    assert ack == {"job_id": 1, "status": "rejected"}, ack
+    # The same forged result from an admitted session is answered: refused, as "intruder" holds no
+    # liveliness token.
+    with pytest.raises(JobError, match="no liveliness token"):
+        forged_result(c.service)
     assert c.service.status(None)["sweeps"] == []
 
     # With credentials: submit, the real worker completes the sweep, the results are read back.

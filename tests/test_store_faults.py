@@ -243,7 +243,9 @@ def test_the_coordinator_waits_for_a_lock_and_survives_a_long_one(tmp_path, caps
 
         # Locked for twice the busy timeout: a lease request waits it out and is refused (0 .. 5 s);
         # then the ghost's lease, past its deadline, must be ended but cannot be (5 .. 10 s).
-        (lease,) = c.service.request(p.KEY_LEASE, {"worker": "ghost", "max": 1})["leases"]
+        tokens = [c.session.liveliness().declare_token(p.worker_key(w)) for w in ("ghost", "w")]
+        wait_for(lambda: {"ghost", "w"} <= set(c.service.status(None)["workers"]), 10, what="the tokens")
+        (lease,) = c.service.request(p.KEY_LEASE, p.LeaseRequest("ghost", 1))["leases"]
         holder = hold_lock(Path(c.db), 2 * BUSY + 1.5)
         replies = list(c.session.get(p.KEY_LEASE, payload=p.encode({"worker": "w", "max": 1}), timeout=30))
         assert replies[0].err is not None, "a lease was granted from a locked store"
@@ -258,7 +260,11 @@ def test_the_coordinator_waits_for_a_lock_and_survives_a_long_one(tmp_path, caps
         wait_for(lambda: c.sweep_status(1)["counts"]["leased"] == 0, 15, what="the ghost's lease to lapse")
         job = c.service.job(lease["job_id"])
         assert job["state"] == "queued" and job["error"] == "lease timed out"
-        assert "sweep 2 (old) is not advanced" in c.logs()  # and the other sweep carried on meanwhile
-        assert [s["state"] for s in c.service.status(None)["sweeps"]] == ["running", "running"]
+        # The old sweep failed with the reason; the other sweep carried on meanwhile.
+        assert "sweep 2 (old) failed" in c.logs()
+        assert [s["state"] for s in c.service.status(None)["sweeps"]] == ["running", "failed"]
+        assert "no agent uses reward parameter 'r9'" in c.service.status(2)["sweeps"][0]["error"]
+        for token in tokens:
+            token.undeclare()
     finally:
         c.close()

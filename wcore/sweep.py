@@ -183,7 +183,29 @@ def _parse_grid(grid: Any, base: dict[str, Any], replicates: int) -> tuple[tuple
                 probe.job({path: value}, 0)
             except JobError as exc:
                 raise JobError(f"grid.{path}[{k}]", str(exc)) from None
+    _check_combinations(probe, axes)
     return tuple(axes)
+
+
+def _check_combinations(probe: SweepConfig, axes: list[tuple[str, tuple[Any, ...]]]) -> None:
+    """Every point of the grid can be built, or the first that cannot is named.
+
+    Each value was checked alone; values constrain each other only within a
+    section (``world.food`` against ``world.size``, say), so the points to
+    build are the combinations of each section's axes, not the whole grid.
+    """
+    for section in ("world", "training", "fitness"):
+        own = [(path, values) for path, values in axes if path.startswith(f"{section}.")]
+        if len(own) < 2:
+            continue
+        paths = [path for path, _ in own]
+        for combination in itertools.product(*(values for _, values in own)):
+            point = dict(zip(paths, combination))
+            try:
+                probe.job(point, 0)
+            except JobError as exc:
+                raise JobError("grid", f"the point {point_name(point)} ({', '.join(paths)}) cannot be built: "
+                               f"{exc}") from None
 
 
 def _unused(name: str, used: set[str]) -> str:

@@ -69,6 +69,11 @@ class ProtocolError(ValueError):
     """A message is garbled, truncated, oversized or malformed; the text says what is wrong."""
 
 
+class NotNowError(RuntimeError):
+    """The coordinator cannot take a well-formed request now (its store is busy, the sender's
+    liveliness token is not seen yet, it is stopping): the sender should send it again later."""
+
+
 def worker_key(worker: str) -> str:
     return f"{KEY_WORKERS}/{worker}"
 
@@ -101,17 +106,19 @@ def decode(raw: bytes | None, what: str) -> dict[str, Any]:
     return message
 
 
-def encode_error(text: str) -> bytes:
-    """The payload of an error reply."""
-    return encode({"error": text})
+def encode_error(text: str, retry: bool = False) -> bytes:
+    """The payload of an error reply: a refusal for good (``retry`` false: the request is wrong and
+    will be refused again) or for now (the same request may succeed later)."""
+    return encode({"error": text[:MAX_ERROR_TEXT], "retry": retry})
 
 
-def decode_error(raw: bytes) -> str:
-    """The text of an error reply; a reply that is not one is described, cut short."""
+def decode_error(raw: bytes) -> tuple[str, bool]:
+    """(text, retry) of an error reply; a reply that is not one is described, cut short, and retried."""
     try:
-        return get_str(decode(raw, "error"), "error", "error", MAX_ERROR_TEXT)
+        message = decode(raw, "error")
+        return get_str(message, "error", "error", MAX_ERROR_TEXT), message.get("retry") is True
     except ProtocolError:
-        return f"a malformed error reply: {raw[:200]!r}"
+        return f"a malformed error reply: {raw[:200]!r}", True
 
 
 def _reject_constant(name: str) -> float:
@@ -490,10 +497,12 @@ WAKE = encode({})
 
 @dataclass(frozen=True)
 class Answer:
-    """The first reply to a query: its payload, or the text of an error reply."""
+    """The first reply to a query: its payload, or the text of an error reply and whether the
+    same request may succeed later."""
 
     ok: bytes | None
     error: str | None = None
+    retry: bool = False
 
 
 def ask(session: zenoh.Session, key: str, payload: bytes, timeout: float) -> Answer | None:
@@ -502,5 +511,5 @@ def ask(session: zenoh.Session, key: str, payload: bytes, timeout: float) -> Ans
     for reply in replies:
         if reply.ok is not None:
             return Answer(reply.ok.payload.to_bytes())
-        return Answer(None, decode_error(reply.err.payload.to_bytes()))
+        return Answer(None, *decode_error(reply.err.payload.to_bytes()))
     return None

@@ -48,7 +48,8 @@ class ZenohOptions:
             settings.append(("connect/endpoints", json.dumps(self.connect), "--connect"))
         if self.listen:
             settings.append(("listen/endpoints", json.dumps(self.listen), "--listen"))
-        if not self.multicast_scouting:
+        if not self.multicast_scouting or (self.connect and self.mode != "router"):
+            # A client given an endpoint joins that one only, never a router that answers scouting.
             settings.append(("scouting/multicast/enabled", "false", "--no-multicast-scouting"))
         if self.wait_for_router:
             settings.append(("connect/timeout_ms", "-1", "connect/timeout_ms"))

@@ -21,7 +21,9 @@ Time is injectable for tests (``clock``).
 
 from __future__ import annotations
 
+import json
 import logging
+import math
 import os
 import socket
 import threading
@@ -61,6 +63,34 @@ IDLE_WAIT = 0.5
 GIVE_UP_SECONDS = 10.0
 #: Re-sending outcomes the coordinator did not acknowledge backs off from 0.2 s to 5 s.
 SEND_BACKOFF = {"base": 0.2, "factor": 2.0, "cap": 5.0}
+#: A result message carries at most this many bytes of outcomes (the coordinator reads at most
+#: MAX_REQUEST_BYTES); one outcome larger than this alone is sent as an error instead.
+SEND_BUDGET = p.MAX_REQUEST_BYTES - 64 * 1024
+
+
+#: What :meth:`Worker._query` returns for a request refused for good.
+REFUSED = object()
+
+
+def _sized(outcome: p.Outcome) -> tuple[p.Outcome, int]:
+    """An outcome with its encoded size; a result that no message may carry (too large, or holding
+    a number JSON cannot, such as a fitness overflowed to -inf) becomes an error saying why."""
+    try:
+        size = len(json.dumps(outcome.fields(), separators=(",", ":"), allow_nan=False))
+    except ValueError:
+        bad = ", ".join(f"{name} = {outcome.result[name]}" for name in ("F", "P", "fitness", "seconds",
+                                                                         "steps_per_second")
+                        if not math.isfinite(outcome.result[name]))
+        outcome = p.Outcome(outcome.lease, outcome.job_id,
+                            error=f"the result holds numbers that are not finite ({bad or 'in its tables'}): "
+                                  "the job cannot be scored (are the fitness weights too large?)")
+        return outcome, len(json.dumps(outcome.fields()))
+    if size > SEND_BUDGET:
+        outcome = p.Outcome(outcome.lease, outcome.job_id,
+                            error=f"the result is {size} bytes encoded, more than a result message may carry "
+                                  f"({SEND_BUDGET} bytes); a job this large cannot be stored")
+        size = len(json.dumps(outcome.fields()))
+    return outcome, size
 
 
 def new_worker_id() -> str:
@@ -101,7 +131,7 @@ class Worker:
         self.cond = threading.Condition()
         self.ready: deque[p.Grant] = deque()  # leased, not started
         self.running: p.Grant | None = None
-        self.outbox: list[p.Outcome] = []  # outcomes not yet acknowledged
+        self.outbox: list[tuple[p.Outcome, int]] = []  # outcomes not yet acknowledged, with their sizes
         self.wanted = True  # the main thread is waiting for work
         self._idle_since = clock()
         self._next_poll = 0.0
@@ -159,7 +189,7 @@ class Worker:
             self.running = self.ready.popleft()
             self.wanted = not self.ready
             self.cond.notify_all()
-        outcome = self._execute(self.running)
+        outcome = _sized(self._execute(self.running))
         with self.cond:
             self.running = None
             if not self.outbox:
@@ -186,8 +216,13 @@ class Worker:
     # -- the courier thread: talk -----------------------------------------------------
 
     def _courier(self) -> None:
-        while self.courier_step():
-            pass
+        while True:
+            try:
+                if not self.courier_step():
+                    break
+            except Exception:  # a bug or a Zenoh fault: log it, keep the outbox, carry on
+                log.error("courier: %s", traceback.format_exc())
+                time.sleep(POLL_SECONDS)
         self._hand_back()
 
     def courier_step(self) -> bool:
@@ -195,7 +230,7 @@ class Worker:
         and nothing is left to send."""
         now = self.clock()
         with self.cond:
-            outbox = list(self.outbox[: p.MAX_BATCH]) if self._send_due(now) else []
+            outbox = self._next_batch() if self._send_due(now) else []
             need_jobs = self._need_jobs(now)
             renew = self._held_leases()
         if outbox:
@@ -226,7 +261,17 @@ class Worker:
         """(Under self.cond.) Leases to renew: ready, running, and those whose outcome is not yet
         acknowledged — a lease is ours until then."""
         running = [self.running.lease] if self.running else []
-        return [g.lease for g in self.ready] + running + [o.lease for o in self.outbox]
+        return [g.lease for g in self.ready] + running + [o.lease for o, _ in self.outbox]
+
+    def _next_batch(self) -> list[p.Outcome]:
+        """(Under self.cond.) The oldest outcomes that fit one result message: MAX_BATCH, SEND_BUDGET bytes."""
+        batch, size = [], 0
+        for outcome, n in self.outbox[: p.MAX_BATCH]:
+            if batch and size + n > SEND_BUDGET:
+                break
+            batch.append(outcome)
+            size += n
+        return batch
 
     def _batch(self) -> int:
         """Jobs in a batch: about BATCH_SECONDS of work (one until a job has been timed)."""
@@ -256,8 +301,9 @@ class Worker:
                 or not self.ready or self.stopping.is_set() or self.done.is_set())
 
     def _query(self, key: str, request: p.Message, reply_type: type[p.Message]) -> Any:
-        """One request to the coordinator: its decoded reply, or None if none came (coordinator
-        away), it was refused, or it was malformed — the courier survives any reply."""
+        """One request to the coordinator: its decoded reply; None if none came (coordinator away),
+        it was refused, or it was malformed (the courier survives any reply); :data:`REFUSED` if it
+        was refused for good (the same request would be refused again)."""
         answer = p.ask(self.session, key, request.encode(), QUERY_TIMEOUT)
         if answer is None:
             if not self._reported_unreachable:
@@ -269,8 +315,9 @@ class Worker:
             self._send_failures, self._next_send = 0, 0.0  # send what waits now, not after a backoff
             self._reported_unreachable = False
         if answer.error is not None:
-            log.error("coordinator refused %s: %.500s", key, answer.error)
-            return None
+            log.log(logging.INFO if answer.retry else logging.ERROR, "coordinator %s %s: %.500s",
+                    "deferred" if answer.retry else "refused", key, answer.error)
+            return None if answer.retry else REFUSED
         try:
             return reply_type.decode(answer.ok)
         except p.ProtocolError as exc:
@@ -282,7 +329,7 @@ class Worker:
             want = self._room()
         reply = self._query(p.KEY_LEASE, p.LeaseRequest(self.id, want), p.LeaseReply)
         with self.cond:
-            if reply is None:
+            if reply is None or reply is REFUSED:
                 self._next_poll = self.clock() + POLL_SECONDS
                 return
             self.lease_seconds = reply.lease_seconds
@@ -296,6 +343,10 @@ class Worker:
     def _send(self, batch: list[p.Outcome]) -> None:
         reply = self._query(p.KEY_RESULT, p.ResultRequest(self.id, tuple(batch)), p.ResultReply)
         with self.cond:
+            if reply is REFUSED:  # for good: sending it again would change nothing; its leases will lapse
+                log.error("dropping %d outcome(s) the coordinator refused", len(batch))
+                del self.outbox[: len(batch)]
+                return
             if reply is None:
                 self._send_failures += 1
                 self._next_send = self.clock() + compute_backoff(self._send_failures, **SEND_BACKOFF)
@@ -306,8 +357,12 @@ class Worker:
             del self.outbox[: len(batch)]
 
     def _renew(self, leases: list[str]) -> None:
-        reply = self._query(p.KEY_RENEW, p.RenewRequest(self.id, tuple(leases[: p.MAX_BATCH])), p.RenewReply)
-        lost = set(reply.lost) if reply is not None else set()
+        """Renew every lease held, MAX_BATCH a message; drop the unstarted jobs of leases lost."""
+        lost: set[str] = set()
+        for k in range(0, len(leases), p.MAX_BATCH):
+            reply = self._query(p.KEY_RENEW, p.RenewRequest(self.id, tuple(leases[k:k + p.MAX_BATCH])), p.RenewReply)
+            if reply not in (None, REFUSED):
+                lost.update(reply.lost)
         if lost:
             log.warning("%d lease(s) no longer ours; dropping the unstarted ones", len(lost))
             with self.cond:

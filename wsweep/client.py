@@ -38,8 +38,8 @@ class RemoteService:
         answer = p.ask(self.session, key, request.encode(), self.timeout)
         if answer is None:
             raise ServiceError(
-                f"no coordinator answered on {key} within {self.timeout:.0f} s "
-                "(is it running? check --connect, or use --db FILE to read a store directly)"
+                f"no coordinator answered on {key} (is it running? check --connect; a secure coordinator "
+                "answers a user only with its user role file, -c user.json5; or read a store directly with --db)"
             )
         if answer.error is not None:
             raise JobError("", answer.error)
@@ -108,4 +108,5 @@ def connect(options: ZenohOptions) -> zenoh.Session:
         return zenoh.open(options.to_config())
     except zenoh.ZError as exc:
         where = ", ".join(options.connect) or "any router found by scouting"
-        raise ServiceError(f"cannot connect to {where}: {exc} (is the coordinator running?)") from None
+        raise ServiceError(f"cannot connect to {where}: {exc} (is the coordinator running? one listening beyond "
+                           "loopback admits only holders of its role files: pass -c user.json5)") from None

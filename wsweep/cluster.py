@@ -11,7 +11,6 @@ by themselves if the parent dies.
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import socket
@@ -22,6 +21,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import yaml
 import zenoh
 
 from coordinator.lifecycle import SweepState
@@ -130,7 +130,7 @@ class LocalCluster:
 
     def submit(self, config: dict[str, Any] | str, source: str = "test.yaml", overrides: tuple[str, ...] = ()) -> int:
         """Submit a config (a mapping, or YAML text); returns the sweep id."""
-        text = config if isinstance(config, str) else json.dumps(config)  # JSON is YAML
+        text = config if isinstance(config, str) else yaml.safe_dump(config, sort_keys=False)
         return self.connect().submit(text, source, list(overrides))["sweep_id"]
 
     def sweep_status(self, sweep_id: int) -> dict[str, Any]:

@@ -3,14 +3,18 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import signal
 
 from coordinator.service import Coordinator
+from wire.access import Credentials, ensure_credentials, is_loopback
 from wire.zconf import add_zenoh_arguments, options_from_args
 from wsweep.args import add_parent, add_verbosity, log_level, watch_parent
 
 DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
+
+log = logging.getLogger("wsweep.coordinator")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -18,13 +22,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "coordinator",
         help="run the coordinator: the store, the job queues and a Zenoh router",
         description="Run the coordinator: a Zenoh session in router mode (no separate router needed), "
-        "the SQLite store and the job queues. Stop with Ctrl-C; start again on the same store to carry on.",
+        "the SQLite store and the job queues. Stop with Ctrl-C; start again on the same store to carry on. "
+        "Listening beyond loopback, it is secure by default: it makes one credential per role (worker, user) "
+        "as Zenoh config files in a private directory next to the store (--secrets), admits only those, and "
+        "lets each role do only its part (Zenoh access control). It prints how to start workers and users "
+        "elsewhere. --insecure runs it open; -c FILE runs it with your own Zenoh config instead.",
         epilog="example: wsweep coordinator --listen tcp/0.0.0.0:7447 --db sweeps.db",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--db", default="sweeps.db", metavar="FILE", help="the store file (created if missing)")
     parser.add_argument("--lease-seconds", type=float, default=30.0,
                         help="a lease not renewed for this long ends, and its job is queued again (default 30)")
+    parser.add_argument("--secrets", metavar="DIR",
+                        help="where the role credentials are made and kept (default: the store's name + .secrets)")
+    parser.add_argument("--insecure", action="store_true",
+                        help="listen beyond loopback with no authentication: anyone who reaches the port may "
+                        "submit, lease, and forge or read results")
     add_parent(parser)
     add_zenoh_arguments(parser)
     add_verbosity(parser)
@@ -34,18 +47,39 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=log_level(args), format="%(asctime)s %(name)s %(message)s")
     options = options_from_args(args).with_defaults("router", [DEFAULT_LISTEN])
+    exposed = [endpoint for endpoint in options.listen if not is_loopback(endpoint)]
+    creds = None
+    if exposed and not args.insecure and options.config_file is None:
+        creds = ensure_credentials(args.secrets or f"{args.db}.secrets")
+        options = dataclasses.replace(options, config_file=str(creds.config("coordinator")))
     coordinator = Coordinator(args.db, options, lease_seconds=args.lease_seconds)
     signal.signal(signal.SIGTERM, lambda *_: coordinator.stop())
     if args.parent is not None:
         watch_parent(args.parent, coordinator.stop)
-    listen = ", ".join(options.listen)
-    print(f"wsweep coordinator: store {args.db}, listening on {listen}", flush=True)
-    for endpoint in options.listen:
-        scheme, _, address = endpoint.partition("/")
-        address = address.replace("0.0.0.0", "THIS-HOST").replace("[::]", "THIS-HOST")
-        print(f"connect workers with:  wsweep worker --connect {scheme}/{address}", flush=True)
+    print(f"wsweep coordinator: store {args.db}, listening on {', '.join(options.listen)}", flush=True)
+    for line in _how_to_join(options.listen, creds):
+        print(line, flush=True)
+    if exposed and args.insecure:
+        log.warning("listening on %s with no authentication (--insecure): anyone who reaches the port may "
+                    "submit sweeps, lease jobs, and forge or read results", ", ".join(exposed))
     try:
         coordinator.serve()
     except KeyboardInterrupt:
         coordinator.stop()
     return 0
+
+
+def _how_to_join(listen: list[str], creds: Credentials | None) -> list[str]:
+    """What to run on other machines to join: one line per endpoint and role."""
+    lines = []
+    if creds is not None:
+        lines.append(f"secure: only holders of the role files in {creds.directory} may connect (copy them over)")
+    for endpoint in listen:
+        scheme, _, address = endpoint.partition("/")
+        where = f"{scheme}/{address.replace('0.0.0.0', 'THIS-HOST').replace('[::]', 'THIS-HOST')}"
+        if creds is None:
+            lines.append(f"connect workers with:  wsweep worker --connect {where}")
+        else:
+            lines.append(f"connect workers with:  wsweep worker --connect {where} -c {creds.config('worker')}")
+            lines.append(f"connect users with:    wsweep status --connect {where} -c {creds.config('user')}")
+    return lines

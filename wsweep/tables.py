@@ -107,6 +107,11 @@ def format_ga(report: dict[str, Any], rows: list[dict[str, Any]]) -> str:
     return "\n".join(parts)
 
 
+def _last_line(text: str) -> str:
+    lines = (text or "").strip().splitlines()
+    return lines[-1] if lines else ""
+
+
 def format_status(status: dict[str, Any]) -> str:
     lines = []
     for s in status["sweeps"]:
@@ -116,6 +121,10 @@ def format_status(status: dict[str, Any]) -> str:
             f"done {c['done']}/{s['total']}  leased {c['leased']}  queued {c['queued']}  failed {c['failed']}"
             f"  created {time.strftime('%Y-%m-%d %H:%M:%S', time.localtime(s['created']))}"
         )
+        if s.get("error"):
+            lines.append(f"    the sweep failed: {_last_line(s['error'])} (the whole traceback: wsweep status --json)")
+        if c.get("cancelled"):
+            lines.append(f"    {c['cancelled']} job(s) cancelled")
         for f in s["failed_jobs"]:
             last = (f["error"] or "").strip().splitlines()
             reason = last[-1] if last else ""

@@ -1,0 +1,154 @@
+"""Nothing poisons the coordinator or a worker: each case leaves the coordinator running and every
+other sweep finishing with results bit-identical to ``run_job`` (real processes on loopback)."""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+
+import pytest
+import zenoh
+
+from coordinator.store import Store
+from tests.service_helpers import Cluster, tiny_grid, wsweep
+from wcore import codec
+from wcore.job import Job
+from wcore.train import run_job
+from wire import protocol as p
+from wsweep.cluster import wait_for
+
+pytestmark = pytest.mark.cluster
+
+
+def assert_exact(db: str, sweep_id: int) -> None:
+    with Store(db, readonly=True) as store:
+        rows = store.jobs_with_results(sweep_id)
+    assert rows and all(row["state"] == "done" for row in rows)
+    for row in rows:
+        expected = run_job(Job.from_dict(json.loads(row["spec"])))
+        assert codec.from_wire(json.loads(row["body"])).science() == expected.science()
+
+
+def test_a_sweep_whose_driver_raises_fails_alone(tmp_path):
+    """A stored sweep that can no longer be advanced (here: a config an older wsweep accepted) is
+    failed with the error; the coordinator and the other sweeps carry on."""
+    db = tmp_path / "sweeps.db"
+    with Store(str(db), create=True) as store, store.transaction():
+        store.insert_sweep("stale", "grid", {"kind": "grid", "grid": {}}, "stale.yaml", 4, time.time(), 0)
+    c = Cluster(tmp_path)
+    try:
+        c.start_coordinator()
+        c.start_worker()
+        good = c.submit(tiny_grid())
+        c.wait_done(good)
+        stale = wait_for(lambda: (s := c.sweep_status(1))["state"] == "failed" and s, 30, what="the stale sweep")
+        assert "grid: is empty" in stale["error"], stale["error"]
+        assert_exact(c.db, good)
+        text = wsweep("status", *c.connect_args, check=True).stdout
+        assert "the sweep failed: wcore.validate.JobError: grid: is empty" in text, text
+        assert c.coordinator.poll() is None
+    finally:
+        c.close()
+
+
+def test_a_ga_whose_fitness_overflows_fails_alone(cluster):
+    """A weight near the largest float makes every fitness legal but their mean overflow: that GA
+    fails visibly; a grid submitted beside it completes."""
+    cluster.start_coordinator()
+    cluster.start_worker()
+    ga = cluster.submit({
+        "name": "overflow", "kind": "ga", "seed": 3, "replicates": 2,
+        "world": {"size": 8, "food": 3}, "training": {"q_steps": 3000, "w_steps": 3000, "test_steps": 1000},
+        "fitness": {"c_f": 0, "c_p": 7e307},  # P is 1.2 to 2.3 here: each fitness finite, two overflow
+        "rewards": {"r1": 0, "r2": 0, "r3": 0, "r4": 0, "r5": 0, "r6": 0},
+        "ga": {"population": 4, "generations": 2, "genes": {"r1": [0.5, 1], "r3": [0, 1]}},
+    })
+    grid = cluster.submit(tiny_grid())
+    cluster.wait_done(grid)
+    failed = wait_for(lambda: (s := cluster.sweep_status(ga))["state"] == "failed" and s, 60, what="the GA to fail")
+    assert "OverflowError" in failed["error"], failed["error"]
+    assert_exact(cluster.db, grid)
+    assert cluster.service.results(ga)["sweep"]["state"] == "failed"  # its results still show
+    assert cluster.coordinator.poll() is None
+
+
+def test_a_result_too_large_for_any_message_fails_its_job_and_is_not_resent_forever(cluster):
+    """One result of a 40-agent job is larger than a request may be: the worker sends an error in
+    its place, the job fails with the reason, and the worker goes on with the next sweep."""
+    cluster.start_coordinator()
+    cluster.start_worker()
+    agents = [{"name": f"a{k}", "senses": ["i", "n", "f", "p"], "rewards": {"picked_up_food": 1.0}}
+              for k in range(40)]
+    big = cluster.submit({"name": "huge", "kind": "grid", "retries": 0, "agents": agents,
+                          "world": {"size": 8, "food": 3},
+                          "training": {"q_steps": 500, "w_steps": 500, "test_steps": 100},
+                          "grid": {"training.gamma": [0.5]}})
+    status = cluster.wait_done(big, 120)
+    assert status["counts"]["failed"] == 1, status
+    assert "more than a result message may carry" in status["failed_jobs"][0]["error"]
+    after = cluster.submit(tiny_grid())
+    cluster.wait_done(after)
+    assert_exact(cluster.db, after)
+
+
+def test_a_late_result_is_kept_when_no_one_else_holds_the_job(tmp_path):
+    """A worker's lease lapses (say a network blip) while it computes; its result, sent later while
+    the job waits in the queue, is stored rather than thrown away."""
+    c = Cluster(tmp_path, lease_seconds=1)
+    try:
+        c.start_coordinator()
+        sweep = c.submit(tiny_grid(grid={"rewards.r1": [0.3]}, retries=5))
+        token = c.session.liveliness().declare_token(p.worker_key("blip"))
+        wait_for(lambda: "blip" in c.service.status(None)["workers"], 10, what="the token")
+        reply = p.LeaseReply.decode(p.ask(c.session, p.KEY_LEASE, p.LeaseRequest("blip", 1).encode(), 10).ok)
+        (grant,) = reply.grants
+        wait_for(lambda: c.service.job(grant.job_id)["state"] == "queued", 30, what="the lease to lapse")
+        result = codec.to_wire(run_job(Job.from_dict(grant.job)))
+        outcome = p.Outcome(grant.lease, grant.job_id, result=result)
+        answer = p.ask(c.session, p.KEY_RESULT, p.ResultRequest("blip", (outcome,)).encode(), 10)
+        assert p.ResultReply.decode(answer.ok).acks == (p.AckItem(grant.job_id, p.Ack.STORED),)
+        assert c.sweep_status(sweep)["counts"]["done"] == 1
+        assert_exact(c.db, sweep)
+        token.undeclare()
+    finally:
+        c.close()
+
+
+def test_restarts_do_not_stack_lease_grace(tmp_path):
+    """A worker dies holding a lease while the coordinator is restarted every two seconds: its
+    lease still lapses at its deadline, and the job is done within a lease or two of the last kill."""
+    c = Cluster(tmp_path, lease_seconds=3)
+    try:
+        c.start_coordinator()
+        ghost = zenoh.open(c.client_options().to_config())
+        sweep = c.submit(tiny_grid(grid={"rewards.r1": [0.3]}))
+        token = ghost.liveliness().declare_token(p.worker_key("ghost"))
+        wait_for(lambda: "ghost" in c.service.status(None)["workers"], 10, what="the ghost's token")
+        reply = p.LeaseReply.decode(p.ask(ghost, p.KEY_LEASE, p.LeaseRequest("ghost", 1).encode(), 10).ok)
+        assert len(reply.grants) == 1
+        c.kill(c.coordinator, signal.SIGKILL)  # the ghost dies while the coordinator is down
+        token.undeclare()
+        ghost.close()
+        for _ in range(4):
+            c.start_coordinator()
+            time.sleep(2.0)
+            c.kill(c.coordinator, signal.SIGKILL)
+        c.start_coordinator()
+        last_kill = time.monotonic()
+        c.start_worker()
+        c.wait_done(sweep, 60)
+        assert time.monotonic() - last_kill < 2 * 3 + 10  # two leases, and a worker's start-up
+        assert_exact(c.db, sweep)
+    finally:
+        c.close()
+
+
+def test_a_second_coordinator_on_the_same_store_is_refused_naming_the_first(cluster):
+    cluster.start_coordinator()
+    proc = wsweep("coordinator", "--listen", "tcp/127.0.0.1:0", "--no-multicast-scouting", "--db", cluster.db,
+                  timeout=60)
+    assert proc.returncode == 1, proc
+    assert "is served by another coordinator" in proc.stderr and cluster.endpoint in proc.stderr, proc.stderr
+    assert f"pid {cluster.coordinator.pid}" in proc.stderr
+    assert cluster.coordinator.poll() is None

@@ -1,0 +1,193 @@
+"""Secure by default, each role only its part: hostile peers of every role against a real coordinator.
+
+The coordinator listens on ``tcp/0.0.0.0`` (beyond loopback) with no Zenoh config of its own, so it
+makes the role credentials itself (``wire.access``).  Peers connect over 127.0.0.1 with no
+credentials, with the worker's or with the user's, and try every attack of the trust issue:
+connect, submit, lease, forge, fail, hijack a queryable, sniff renewals, flood the wake channel.
+The table of what got through must hold only what each role is for.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import stat
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from coordinator.store import Store
+from tests.service_helpers import Cluster, tiny_grid, wsweep
+from wcore import codec
+from wcore.job import Job
+from wcore.train import run_job
+from wire import protocol as p
+from wire.zconf import ZenohOptions
+from wsweep.client import RemoteService
+from wsweep.cluster import wait_for
+
+pytestmark = pytest.mark.cluster
+
+
+class OpenCluster(Cluster):
+    """A coordinator listening on every interface, secure by its defaults."""
+
+    def __init__(self, tmp: Path):
+        super().__init__(tmp)
+        self.secrets = Path(f"{self.db}.secrets")
+
+    def start_coordinator(self, *extra: str, wait: bool = True):
+        self.coordinator = self.spawn(["coordinator", "--listen", f"tcp/0.0.0.0:{self.port}", "--db", self.db,
+                                       "--no-multicast-scouting", "-v", *extra], "coordinator.log")
+        wait_for(lambda: (self.secrets / "user.json5").exists() and "connect users" in self.logs(), 30,
+                 what="the credentials")
+        if self.session is None:
+            self.session = self.open_as("user")
+            self.service = RemoteService(self.session, timeout=10)
+        wait_for(self._answers, 30, what="the coordinator to answer a user")
+        return self.coordinator
+
+    def role_args(self, role: str) -> list[str]:
+        return [*self.connect_args, "-c", str(self.secrets / f"{role}.json5")]
+
+    def open_as(self, role: str | None) -> zenoh.Session:
+        conf = str(self.secrets / f"{role}.json5") if role else None
+        return zenoh.open(ZenohOptions(mode="client", connect=[self.endpoint], config_file=conf,
+                                       multicast_scouting=False, wait_for_router=role is not None).to_config())
+
+    def start_worker(self, *extra: str, procs: int = 1, log: str | None = None):
+        worker = self.spawn(["worker", *self.role_args("worker"), "--procs", str(procs), "-v", *extra],
+                            log or f"worker{len(self.workers)}.log")
+        self.workers.append(worker)
+        return worker
+
+
+@pytest.fixture
+def secure(tmp_path, request):
+    c = OpenCluster(tmp_path)
+    c.start_coordinator()
+    yield c
+    c.close()
+    if getattr(request.node, "rep_call", None) is not None and request.node.rep_call.failed:
+        print(c.logs())
+
+
+def query(session: zenoh.Session, key: str, message: p.Message | bytes) -> p.Answer | None:
+    return p.ask(session, key, message if isinstance(message, bytes) else message.encode(), 3)
+
+
+def test_listening_beyond_loopback_makes_private_role_credentials_and_says_how_to_join(secure):
+    files = sorted(path.name for path in secure.secrets.iterdir())
+    assert files == ["coordinator.json5", "credentials.txt", "user.json5", "worker.json5"]
+    assert stat.S_IMODE(secure.secrets.stat().st_mode) == 0o700
+    assert all(stat.S_IMODE(path.stat().st_mode) == 0o600 for path in secure.secrets.iterdir())
+    log = secure.logs()
+    assert f"secure: only holders of the role files in {secure.secrets}" in log
+    assert re.search(rf"wsweep worker --connect tcp/THIS-HOST:{secure.port} -c \S+worker\.json5", log), log
+    # The same credentials after a restart: every file handed out stays valid.
+    before = (secure.secrets / "worker.json5").read_text()
+    secure.kill(secure.coordinator)
+    secure.start_coordinator()
+    assert (secure.secrets / "worker.json5").read_text() == before
+
+
+def test_no_credentials_no_connection(secure):
+    with pytest.raises(zenoh.ZError):
+        secure.open_as(None).close()
+    proc = wsweep("status", *secure.connect_args, timeout=60)
+    assert proc.returncode == 1 and "pass -c user.json5" in proc.stderr, proc.stderr
+    assert wsweep("status", *secure.role_args("user"), check=True).stdout.startswith("no sweeps")
+
+
+def test_each_role_does_only_its_part(secure):
+    """Every attack, by every role; the table of what got through holds only the allowed rows."""
+    got_through: dict[str, bool] = {}
+    worker, other_worker, flooder, user = (secure.open_as(r) for r in ("worker", "worker", "worker", "user"))
+    try:
+        sweep = secure.submit(tiny_grid(grid={"rewards.r1": [0.3]}))
+        token = worker.liveliness().declare_token(p.worker_key("honest"))
+        wait_for(lambda: "honest" in secure.service.status(None)["workers"], 10, what="the worker's token")
+
+        # The user's part, and what a user may not do.
+        got_through["user: status"] = query(user, p.KEY_STATUS, p.StatusRequest(None)) is not None
+        got_through["user: lease"] = query(user, p.KEY_LEASE, p.LeaseRequest("honest", 1)) is not None
+        got_through["user: result"] = query(user, p.KEY_RESULT, p.ResultRequest("honest", ())) is not None
+        user_token = user.liveliness().declare_token(p.worker_key("impostor"))
+
+        # The worker's part, and what a worker may not do.
+        answer = query(worker, p.KEY_LEASE, p.LeaseRequest("honest", 1))
+        (grant,) = p.LeaseReply.decode(answer.ok).grants
+        got_through["worker: lease"] = True
+        got_through["worker: submit"] = query(worker, p.KEY_SUBMIT, p.SubmitRequest("kind: grid")) is not None
+        got_through["worker: status"] = query(worker, p.KEY_STATUS, p.StatusRequest(None)) is not None
+
+        # Hijack and sniff: the other worker serves wsweep/result and wsweep/renew and subscribes to
+        # everything, a third floods wake-ups; the honest worker renews and sends its result.
+        hijacked: list[str] = []
+        sniffed: list[str] = []
+        woken: list[str] = []
+        attackers = [
+            other_worker.declare_queryable(p.KEY_RESULT, lambda q: hijacked.append(str(q.key_expr)), complete=True),
+            other_worker.declare_queryable(p.KEY_RENEW, lambda q: hijacked.append(str(q.key_expr)), complete=True),
+            other_worker.declare_subscriber("wsweep/**", lambda s: sniffed.append(str(s.key_expr))),
+            other_worker.liveliness().declare_subscriber("wsweep/workers/*", lambda s: sniffed.append("token")),
+            worker.declare_subscriber(p.KEY_WAKE, lambda s: woken.append(s.payload.to_bytes().decode())),
+        ]
+        time.sleep(0.5)  # let the declarations travel (or be dropped)
+        for _ in range(20):  # from a session of its own: a session hears its own puts
+            flooder.put(p.KEY_WAKE, b"flood")
+        user.put(p.KEY_WAKE, b"flood")
+        renew = p.RenewReply.decode(query(worker, p.KEY_RENEW, p.RenewRequest("honest", (grant.lease,))).ok)
+        assert renew.lost == ()
+        result = codec.to_wire(run_job(Job.from_dict(grant.job)))
+        acks = p.ResultReply.decode(query(worker, p.KEY_RESULT, p.ResultRequest(
+            "honest", (p.Outcome(grant.lease, grant.job_id, result=result),))).ok).acks
+        assert acks == (p.AckItem(grant.job_id, p.Ack.STORED),)
+        time.sleep(0.5)
+        got_through["worker: hijack result/renew queries"] = bool(hijacked)
+        got_through["worker: sniff wsweep/** or tokens"] = bool(sniffed)
+        got_through["worker/user: put wake-ups"] = "flood" in woken
+        got_through["user: declare a worker token"] = "impostor" in secure.service.status(None)["workers"]
+        for entity in [*attackers, user_token, token]:
+            entity.undeclare()
+
+        assert got_through == {
+            "user: status": True, "user: lease": False, "user: result": False,
+            "worker: lease": True, "worker: submit": False, "worker: status": False,
+            "worker: hijack result/renew queries": False, "worker: sniff wsweep/** or tokens": False,
+            "worker/user: put wake-ups": False, "user: declare a worker token": False,
+        }, json.dumps(got_through, indent=1)
+        assert secure.sweep_status(sweep)["counts"]["done"] == 1
+        assert secure.service.status(None)["counters"] == {}  # denied at the router: nothing reached it
+    finally:
+        for session in (worker, other_worker, flooder, user):
+            session.close()
+
+
+def test_a_sweep_runs_with_the_role_files_only(secure):
+    secure.start_worker()
+    sweep = secure.submit(tiny_grid())
+    secure.wait_done(sweep, 60)
+    with Store(secure.db, readonly=True) as store:
+        rows = store.jobs_with_results(sweep)
+    for row in rows:
+        expected = run_job(Job.from_dict(json.loads(row["spec"])))
+        assert codec.from_wire(json.loads(row["body"])).science() == expected.science()
+    text = wsweep("results", str(sweep), *secure.role_args("user"), check=True).stdout
+    assert "Best foragers" in text
+
+
+def test_insecure_runs_open_and_says_so(tmp_path):
+    c = OpenCluster(tmp_path)
+    try:
+        c.coordinator = c.spawn(["coordinator", "--listen", f"tcp/0.0.0.0:{c.port}", "--db", c.db,
+                                 "--no-multicast-scouting", "--insecure"], "coordinator.log")
+        wait_for(lambda: "no authentication (--insecure)" in c.logs(), 30, what="the warning")
+        assert not c.secrets.exists()
+        with c.open_as(None) as session:  # no credentials, and served
+            wait_for(lambda: query(session, p.KEY_STATUS, p.StatusRequest(None)) is not None, 30,
+                     what="an answer without credentials")
+    finally:
+        c.close()
