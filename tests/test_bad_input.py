@@ -181,3 +181,18 @@ def test_a_yaml_bomb_is_refused_fast_and_flat():
 def test_aliases_and_merges_that_stay_small_still_load():
     data = load_yaml("base: &b {size: 8, food: 3}\nworld:\n  <<: *b\n  food: 4\nother: *b\n")
     assert data == {"base": {"size": 8, "food": 3}, "world": {"size": 8, "food": 4}, "other": {"size": 8, "food": 3}}
+
+
+@pytest.mark.parametrize("config", [
+    {"name": "x" * 1_000_000},
+    {"seed": "s" * 1_000_000},
+    {"grid": {"rewards.r1": "v" * 1_000_000}},
+    {"world": {"size": ["big"] * 100_000}},
+    {"kind": "ga", "ga": {"selection": "z" * 1_000_000, "genes": {"r1": [0, 1]}}},
+])
+def test_an_error_quotes_a_huge_value_cut_short(config):
+    from wcore.sweep import parse_sweep
+
+    with pytest.raises(JobError) as caught:
+        parse_sweep({"grid": {"rewards.r1": [0.1]}, **config})
+    assert len(str(caught.value)) < 400, str(caught.value)[:500]

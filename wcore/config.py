@@ -153,14 +153,14 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
     for item in overrides:
         key, sep, raw = item.partition("=")
         if not sep or not key:
-            raise JobError("--set", f"expects KEY=VALUE, got {item!r}")
+            raise JobError("--set", f"expects KEY=VALUE, got {item!r:.80}")
         value = load_yaml(raw, f"--set {key}")
         *parents, leaf = key.split(".")
         node = data
         for k, part in enumerate(parents):
             child = node.setdefault(part, {})
             if not isinstance(child, dict):
-                raise JobError(".".join(parents[: k + 1]), f"is not a mapping, cannot set {key!r}")
+                raise JobError(".".join(parents[: k + 1]), f"is not a mapping, cannot set {key!r:.80}")
             node = child
         node[leaf] = value
     return data
@@ -181,7 +181,7 @@ def job_from_config(data: Any, *, allowed_extra: set[str] = frozenset()) -> Job:
         check_number(f"rewards.{name}", value)  # used or not: it is stored with the config
     agents_data = d.get("agents", PAPER_AGENTS)
     if not isinstance(agents_data, list):
-        raise JobError("agents", f"must be a list of agents, got {agents_data!r}")
+        raise JobError("agents", f"must be a list of agents, got {agents_data!r:.80}")
     agents = []
     for k, a in enumerate(agents_data):
         path = f"agents[{k}]"
@@ -210,6 +210,6 @@ def _param(params: dict[str, Any], value: Any, path: str) -> Any:
     """A reward value: a number as it stands, or the value of the named parameter."""
     if isinstance(value, str):
         if value not in params:
-            raise JobError(path, f"names unknown reward parameter {value!r} (known: {', '.join(sorted(params))})")
+            raise JobError(path, f"names unknown reward parameter {value!r:.80} (known: {', '.join(sorted(params))})")
         return params[value]
     return value

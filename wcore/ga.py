@@ -80,11 +80,11 @@ class Gene:
 
     def validate(self, path: str) -> None:
         if not isinstance(self.name, str) or not self.name.strip():
-            raise JobError(path, f"gene name must be a non-empty string, got {self.name!r}")
+            raise JobError(path, f"gene name must be a non-empty string, got {self.name!r:.80}")
         check_number(f"{path}[0]", self.lo)
         check_number(f"{path}[1]", self.hi)
         if self.lo > self.hi:
-            raise JobError(path, f"needs lo <= hi, got [{self.lo!r}, {self.hi!r}]")
+            raise JobError(path, f"needs lo <= hi, got [{self.lo!r:.80}, {self.hi!r:.80}]")
 
 
 #: The paper's genome: r1 .. r6, each in [0, 2] (paper 4.3.1).
@@ -100,12 +100,12 @@ def genes_from_dict(data: Any, path: str = "ga.genes") -> tuple[Gene, ...]:
     for name, bounds in d.items():
         gpath = f"{path}.{name}"
         if not isinstance(bounds, (list, tuple)) or len(bounds) != 2:
-            raise JobError(gpath, f"must be [lo, hi], got {bounds!r}")
+            raise JobError(gpath, f"must be [lo, hi], got {bounds!r:.80}")
         lo, hi = bounds
         check_number(f"{gpath}[0]", lo)
         check_number(f"{gpath}[1]", hi)
         if lo > hi:
-            raise JobError(gpath, f"needs lo <= hi, got [{lo!r}, {hi!r}]")
+            raise JobError(gpath, f"needs lo <= hi, got [{lo!r:.80}, {hi!r:.80}]")
         genes.append(Gene(name, float(lo), float(hi)))
     return tuple(genes)
 
@@ -119,14 +119,14 @@ def bounds(genes: Sequence[Gene]) -> tuple[np.ndarray, np.ndarray]:
     """The genes' lower and upper bounds as two arrays, the ``lo, hi`` of the operators."""
     names = [g.name for g in genes]
     if not names or len(set(names)) != len(names):
-        raise ValueError(f"genes must be non-empty with distinct names, got {names!r}")
+        raise ValueError(f"genes must be non-empty with distinct names, got {names!r:.80}")
     return np.array([g.lo for g in genes], dtype=float), np.array([g.hi for g in genes], dtype=float)
 
 
 def genome_rewards(genes: Sequence[Gene], genome: Sequence[float]) -> dict[str, float]:
     """A genome as named reward parameters, e.g. a job config's ``rewards`` mapping."""
     if len(genome) != len(genes):
-        raise ValueError(f"genome has {len(genome)} values for {len(genes)} genes: {list(genome)!r}")
+        raise ValueError(f"genome has {len(genome)} values for {len(genes)} genes: {list(genome)!r:.80}")
     return {g.name: float(x) for g, x in zip(genes, genome, strict=True)}
 
 
@@ -211,15 +211,15 @@ def _validate_config(v: Mapping[str, Any], path: str) -> None:
         check_number(f"{path}.{name}", v[name])
         if not (0 < v[name] <= 1 if lo_open else 0 <= v[name] <= 1):
             interval = "(0, 1]" if lo_open else "[0, 1]"
-            raise JobError(f"{path}.{name}", f"must be in {interval}, got {v[name]!r}")
+            raise JobError(f"{path}.{name}", f"must be in {interval}, got {v[name]!r:.80}")
 
     def check_choice(name: str, choices: tuple[str, ...]) -> None:
         if v[name] not in choices:
-            raise JobError(f"{path}.{name}", f"unknown {name} {v[name]!r} (known: {', '.join(choices)})")
+            raise JobError(f"{path}.{name}", f"unknown {name} {v[name]!r:.80} (known: {', '.join(choices)})")
 
     genes = v["genes"]
     if not isinstance(genes, tuple) or not genes or not all(isinstance(g, Gene) for g in genes):
-        raise JobError(f"{path}.genes", f"must be a non-empty tuple of Gene, got {genes!r}")
+        raise JobError(f"{path}.genes", f"must be a non-empty tuple of Gene, got {genes!r:.80}")
     names = [g.name for g in genes]
     if len(set(names)) != len(names):
         raise JobError(f"{path}.genes", f"names a gene twice: {names}")
@@ -233,12 +233,12 @@ def _validate_config(v: Mapping[str, Any], path: str) -> None:
     check_prob("swap_prob")
     check_number(f"{path}.blend_alpha", v["blend_alpha"])
     if v["blend_alpha"] < 0:
-        raise JobError(f"{path}.blend_alpha", f"must be >= 0, got {v['blend_alpha']!r}")
+        raise JobError(f"{path}.blend_alpha", f"must be >= 0, got {v['blend_alpha']!r:.80}")
     check_choice("mutation", MUTATIONS)
     check_prob("mut_prob")
     check_number(f"{path}.mut_sigma", v["mut_sigma"])
     if v["mut_sigma"] < 0:
-        raise JobError(f"{path}.mut_sigma", f"must be >= 0, got {v['mut_sigma']!r}")
+        raise JobError(f"{path}.mut_sigma", f"must be >= 0, got {v['mut_sigma']!r:.80}")
     check_int(f"{path}.elites", v["elites"], 0, v["population"] - 1)
     check_int(f"{path}.decimals", v["decimals"], 0, 12)
     check_int(f"{path}.seed", v["seed"], 0, MAX_SEED)
@@ -287,9 +287,9 @@ def ranking(fitness: Sequence[float]) -> list[int]:
 def _fitness_array(fitness: Sequence[float]) -> np.ndarray:
     f = np.asarray(fitness, dtype=float)
     if f.ndim != 1 or len(f) == 0:
-        raise ValueError(f"fitness must be a non-empty list of numbers, got {fitness!r}")
+        raise ValueError(f"fitness must be a non-empty list of numbers, got {fitness!r:.80}")
     if np.isnan(f).any():
-        raise ValueError(f"fitness must not be NaN, got {list(fitness)!r}")
+        raise ValueError(f"fitness must not be NaN, got {list(fitness)!r:.80}")
     return f
 
 
@@ -401,7 +401,7 @@ def breed(
         raise ValueError(f"{len(population)} genomes but {len(fitnesses)} fitnesses")
     for x in population:
         if len(x) != len(genes):
-            raise ValueError(f"genome has {len(x)} values for {len(genes)} genes: {list(x)!r}")
+            raise ValueError(f"genome has {len(x)} values for {len(genes)} genes: {list(x)!r:.80}")
     if config.elites > len(population):
         raise ValueError(f"{config.elites} elites from a population of {len(population)}")
     lo, hi = bounds(genes)

@@ -117,10 +117,10 @@ def parse_sweep(data: Any, default_name: str = "sweep") -> SweepConfig:
     d = as_mapping(data, "", SWEEP_KEYS | JOB_KEYS)
     kind = d.get("kind", "grid")
     if kind not in KINDS:
-        raise JobError("kind", f"must be one of {', '.join(KINDS)}, got {kind!r}")
+        raise JobError("kind", f"must be one of {', '.join(KINDS)}, got {kind!r:.80}")
     name = d.get("name", default_name)
     if not isinstance(name, str) or not name.strip() or len(name) > 200:
-        raise JobError("name", f"must be a non-empty string of at most 200 characters, got {name!r}")
+        raise JobError("name", f"must be a non-empty string of at most 200 characters, got {name!r:.80}")
     seed = d.get("seed", 0)
     check_int("seed", seed, 0, MAX_SEED)
     replicates = d.get("replicates", 1)
@@ -209,7 +209,7 @@ def _check_combinations(probe: SweepConfig, axes: list[tuple[str, tuple[Any, ...
 
 
 def _unused(name: str, used: set[str]) -> str:
-    return f"no agent uses reward parameter {name!r} (used: {', '.join(sorted(used)) or 'none'})"
+    return f"no agent uses reward parameter {name!r:.80} (used: {', '.join(sorted(used)) or 'none'})"
 
 
 def point_name(params: dict[str, Any]) -> str:

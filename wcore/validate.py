@@ -25,9 +25,9 @@ def check_int(path: str, value: Any, lo: int | None = None, hi: int | None = Non
     if isinstance(value, bool) or not isinstance(value, int):
         raise JobError(path, f"must be an integer, got {value!r:.80}")
     if lo is not None and value < lo:
-        raise JobError(path, f"must be >= {lo}, got {value!r}")
+        raise JobError(path, f"must be >= {lo}, got {value!r:.80}")
     if hi is not None and value > hi:
-        raise JobError(path, f"must be <= {hi}, got {value!r}")
+        raise JobError(path, f"must be <= {hi}, got {value!r:.80}")
 
 
 def check_number(path: str, value: Any) -> None:
@@ -35,7 +35,7 @@ def check_number(path: str, value: Any) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise JobError(path, f"must be a number, got {value!r:.80}")
     if not math.isfinite(value):
-        raise JobError(path, f"must be finite, got {value!r}")
+        raise JobError(path, f"must be finite, got {value!r:.80}")
 
 
 def check_name(path: str, value: Any, max_len: int = 128) -> str:

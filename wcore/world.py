@@ -51,10 +51,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
-from wcore.rng import Rng
 from wcore.validate import JobError, check_int
+
+if TYPE_CHECKING:  # the world's parameters and constants are imported where numba is not wanted
+    from wcore.rng import Rng
 
 #: The robot's senses, in the order of the full state ``x = (i, n, f, p)``,
 #: with the number of values each takes (SPEC 1, "Directions and senses").

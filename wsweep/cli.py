@@ -27,20 +27,24 @@ class UsageError(Exception):
     """The command line asks for something that cannot be done; exit status 2."""
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every command, or of ``only`` that one: a command imports what it needs (a
+    coordinator never loads numba or matplotlib), so only the command run is imported."""
     parser = argparse.ArgumentParser(
         prog="wsweep",
         description="Distributed sweeps of W-learning robots (Humphrys, 'Towards self-organising action selection').",
         epilog="Run 'wsweep COMMAND --help' for a command's options and an example.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in COMMANDS:
+    for name in COMMANDS if only is None else (only,):
         importlib.import_module(f"wsweep.cmd_{name}").add_parser(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    command = next((word for word in argv if not word.startswith("-")), None)
+    args = build_parser(command if command in COMMANDS else None).parse_args(argv)
     # Zenoh's own log goes to stderr (RUST_LOG overrides): for the long-running services its
     # warnings too (a refused TLS handshake, a lost link), for the rest only its errors.
     zenoh.init_log_from_env_or("warn" if args.command in ("coordinator", "worker") else "error")
