@@ -186,8 +186,13 @@ def test_insecure_runs_open_and_says_so(tmp_path):
                                  "--no-multicast-scouting", "--insecure"], "coordinator.log")
         wait_for(lambda: "no authentication (--insecure)" in c.logs(), 30, what="the warning")
         assert not c.secrets.exists()
-        with c.open_as(None) as session:  # no credentials, and served
-            wait_for(lambda: query(session, p.KEY_STATUS, p.StatusRequest(None)) is not None, 30,
-                     what="an answer without credentials")
+        def served_without_credentials() -> bool:
+            try:
+                with c.open_as(None) as session:
+                    return query(session, p.KEY_STATUS, p.StatusRequest(None)) is not None
+            except zenoh.ZError:  # not listening yet
+                return False
+
+        wait_for(served_without_credentials, 30, 0.2, what="an answer without credentials")
     finally:
         c.close()
