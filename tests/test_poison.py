@@ -152,3 +152,22 @@ def test_a_second_coordinator_on_the_same_store_is_refused_naming_the_first(clus
     assert "is served by another coordinator" in proc.stderr and cluster.endpoint in proc.stderr, proc.stderr
     assert f"pid {cluster.coordinator.pid}" in proc.stderr
     assert cluster.coordinator.poll() is None
+
+
+def test_a_job_past_its_time_limit_is_stopped_and_its_worker_process_replaced(cluster):
+    """A legal but enormous job holds no worker for ever: past its time limit it is a failed
+    attempt, its worker process is replaced, and the next sweep runs on the fresh one."""
+    cluster.start_coordinator()
+    pool = cluster.start_worker()
+    long = cluster.submit(tiny_grid(retries=1, grid={"rewards.r1": [0.3]},
+                                    training={"q_steps": 200_000_000, "w_steps": 0, "test_steps": 1000,
+                                              "time_limit": 1}))
+    status = cluster.wait_done(long, 120)
+    assert status["counts"]["failed"] == 1, status
+    (failed,) = status["failed_jobs"]
+    assert failed["attempts"] == 2 and "passed its time limit (training.time_limit, 1 s)" in failed["error"]
+    assert pool.poll() is None  # the pool lives on; its worker processes were replaced
+    assert cluster.logs().count("gave up on a job past its time limit; starting a fresh one") == 2
+    after = cluster.submit(tiny_grid())
+    cluster.wait_done(after, 60)
+    assert_exact(cluster.db, after)

@@ -168,9 +168,16 @@ class Training:
     """Test phase in runs mode: this many whole runs of world.run_steps."""
     method: str = "w-learning"
     """Action-selection method, one of :data:`METHODS`."""
+    time_limit: float | None = None
+    """Seconds a worker lets the job run before it stops it (a failed attempt); None: derived
+    from the job's size (:attr:`Job.time_limit`)."""
 
     def __post_init__(self) -> None:
         check_number("training.gamma", self.gamma)
+        if self.time_limit is not None:
+            check_number("training.time_limit", self.time_limit)
+            if not 1 <= self.time_limit <= 7 * 24 * 3600:
+                raise JobError("training.time_limit", f"must be 1 s to a week, or null, got {self.time_limit!r}")
         if not 0 <= self.gamma < 1:
             raise JobError("training.gamma", f"must be in [0, 1), got {self.gamma!r}")
         check_int("training.q_steps", self.q_steps, 0, 10**10)
@@ -212,6 +219,16 @@ class Job:
         for k, agent in enumerate(self.agents):
             agent.validate(f"agents[{k}]")
         check_int("seed", self.seed, 0, MAX_SEED)
+
+    @property
+    def time_limit(self) -> float:
+        """Seconds a worker lets this job run: ``training.time_limit``, or by default 120 s (a first
+        job also compiles the kernel, about 6 s) plus 2 µs per world step and agent, some fifty
+        times what the slowest method takes."""
+        if self.training.time_limit is not None:
+            return float(self.training.time_limit)
+        steps = self.training.q_steps + self.training.w_steps + self.test_steps
+        return 120.0 + 2e-6 * steps * len(self.agents)
 
     @property
     def test_steps(self) -> int:

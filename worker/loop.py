@@ -68,6 +68,10 @@ SEND_BACKOFF = {"base": 0.2, "factor": 2.0, "cap": 5.0}
 SEND_BUDGET = p.MAX_REQUEST_BYTES - 64 * 1024
 
 
+#: The exit status of a worker process that gave up on a job past its time limit (its pool
+#: starts a fresh process in its place: a running kernel cannot be stopped otherwise).
+EXIT_TIME_LIMIT = 3
+
 #: What :meth:`Worker._query` returns for a request refused for good.
 REFUSED = object()
 
@@ -131,6 +135,7 @@ class Worker:
         self.cond = threading.Condition()
         self.ready: deque[p.Grant] = deque()  # leased, not started
         self.running: p.Grant | None = None
+        self.deadline: float | None = None  # when the running job passes its time limit
         self.outbox: list[tuple[p.Outcome, int]] = []  # outcomes not yet acknowledged, with their sizes
         self.wanted = True  # the main thread is waiting for work
         self._idle_since = clock()
@@ -191,7 +196,7 @@ class Worker:
             self.cond.notify_all()
         outcome = _sized(self._execute(self.running))
         with self.cond:
-            self.running = None
+            self.running, self.deadline = None, None
             if not self.outbox:
                 self._outbox_since = self.clock()
             self.outbox.append(outcome)
@@ -202,7 +207,11 @@ class Worker:
     def _execute(self, grant: p.Grant) -> p.Outcome:
         started = time.perf_counter()
         try:
-            result = self.run_job(Job.from_dict(grant.job))
+            job = Job.from_dict(grant.job)
+            with self.cond:
+                self.deadline = self.clock() + job.time_limit
+                self.cond.notify_all()
+            result = self.run_job(job)
             outcome = p.Outcome(grant.lease, grant.job_id, result=codec.to_wire(result))
             self.stats.done += 1
         except Exception:
@@ -230,6 +239,10 @@ class Worker:
         and nothing is left to send."""
         now = self.clock()
         with self.cond:
+            overdue = self.running is not None and self.deadline is not None and now > self.deadline
+        if overdue:
+            self._give_up_on_running()
+        with self.cond:
             outbox = self._next_batch() if self._send_due(now) else []
             need_jobs = self._need_jobs(now)
             renew = self._held_leases()
@@ -254,8 +267,35 @@ class Worker:
                 deadlines.append(max(self._next_send, self._outbox_since + SEND_WAIT))
             if not self.ready:
                 deadlines.append(self._next_poll)
+            if self.deadline is not None:
+                deadlines.append(self.deadline)
             self.cond.wait(max(0.0, min(deadlines) - self.clock()))
         return True
+
+    def _give_up_on_running(self) -> None:
+        """The running job passed its time limit: report it as a failed attempt, hand back what is not
+        started, send what waits, and end this process (its pool starts a fresh one)."""
+        with self.cond:
+            grant = self.running
+            if grant is None:
+                return
+            outcome = p.Outcome(grant.lease, grant.job_id, error=(
+                f"the job passed its time limit (training.time_limit, {Job.from_dict(grant.job).time_limit:.0f} s) "
+                "and was stopped: its worker process was replaced"))
+            self.outbox.append(_sized(outcome))
+            self.running = self.deadline = None
+        log.error("job %d passed its time limit; stopping this worker process", grant.job_id)
+        self.done.set()  # the courier no longer leases
+        give_up = self.clock() + GIVE_UP_SECONDS
+        while self.outbox and self.clock() < give_up:
+            with self.cond:
+                batch = self._next_batch()
+            self._send(batch)
+            if self.outbox:
+                time.sleep(0.2)
+        self._hand_back()
+        logging.shutdown()
+        os._exit(EXIT_TIME_LIMIT)
 
     def _held_leases(self) -> list[str]:
         """(Under self.cond.) Leases to renew: ready, running, and those whose outcome is not yet

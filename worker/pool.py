@@ -1,4 +1,4 @@
-"""Worker processes: ``wsweep worker --procs N`` starts N of them on one machine.
+"""Worker processes: ``wsweep worker --procs N`` starts N of them on one machine, supervised.
 
 Each process opens its own Zenoh session (processes are started with the
 ``spawn`` method, so nothing forks after ``zenoh.open``), declares its
@@ -22,7 +22,7 @@ import zenoh
 
 from wire.backoff import compute_backoff
 from wire.zconf import ZenohOptions
-from worker.loop import Stats, Worker
+from worker.loop import EXIT_TIME_LIMIT, Stats, Worker
 
 log = logging.getLogger("wsweep.worker")
 
@@ -56,11 +56,10 @@ def run_worker(settings: WorkerSettings, watch_parent: int | None = None) -> Sta
 def run_pool(settings: WorkerSettings, procs: int, parent: int | None = None) -> int:
     """Run ``procs`` worker processes until they stop; returns an exit status.
 
-    ``parent``: stop (gracefully) when that process is gone.
+    Each worker is a child process, even when there is one: a child that gave up on a job
+    past its time limit (:data:`worker.loop.EXIT_TIME_LIMIT`) is replaced at once, one that
+    died otherwise after a backoff.  ``parent``: stop (gracefully) when that process is gone.
     """
-    if procs == 1:
-        run_worker(settings, parent)
-        return 0
     ctx = multiprocessing.get_context("spawn")
     stopping = threading.Event()
     children: list[multiprocessing.Process] = []
@@ -92,7 +91,11 @@ def run_pool(settings: WorkerSettings, procs: int, parent: int | None = None) ->
             forward(signal.SIGTERM, None)
         for k, child in enumerate(children):
             child.join(timeout=0.2)
-            if child.exitcode not in (None, 0) and not stopping.is_set() and settings.idle_exit is None:
+            if child.exitcode == EXIT_TIME_LIMIT and not stopping.is_set():
+                log.warning("worker process %d gave up on a job past its time limit; starting a fresh one",
+                            child.pid)
+                children[k] = start()
+            elif child.exitcode not in (None, 0) and not stopping.is_set() and settings.idle_exit is None:
                 restarts += 1
                 log.warning("worker process %d exited with %s; starting another", child.pid, child.exitcode)
                 time.sleep(compute_backoff(restarts, cap=5.0))

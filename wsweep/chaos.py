@@ -147,8 +147,12 @@ class Processes(LocalCluster):
         proc = self.slots[slot]
         if proc.poll() is not None:
             return None
+        try:  # the pool's worker process: a child of the `wsweep worker` process in the slot
+            children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
+        except OSError:
+            return None
         text = (self.workdir / f"worker{slot}.log").read_text(errors="replace")
-        ids = re.findall(rf"worker\[{proc.pid}\] worker (\S+) started", text)
+        ids = [found for child in children for found in re.findall(rf"worker\[{child}\] worker (\S+) started", text)]
         return ids[-1] if ids else None
 
 
