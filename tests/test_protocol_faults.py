@@ -82,11 +82,12 @@ def delta(before: dict[str, int], after: dict[str, int]) -> dict[str, int]:
 
 
 def fake_result(**changes: Any) -> dict[str, Any]:
-    """A well-formed result for a job of the paper's three agents (numbers made up), in the
-    compact form workers send: the tables given (or changed) as lists are packed as sent."""
+    """A well-formed result for a job of the test grid (the paper's three agents; tables made up,
+    scores consistent with them: 15 deliveries and 1 encounter in 1000 test steps, owners split
+    50-30-20), in the compact form workers send: tables given (or changed) as lists are packed."""
     result = {
         "F": 1.5, "P": 0.1, "fitness": 1.4, "delivered": 15, "encounters": 1,
-        "ownership": [50.0, 30.0, 20.0], "owners": [k % 3 for k in range(2000)], "visits": [1] * 2000,
+        "ownership": [50.0, 30.0, 20.0], "owners": [0] * 1000 + [1] * 600 + [2] * 400, "visits": [1] * 2000,
         "W": [[-0.5] * n for n in AGENT_STATES], "Q": [[[0.25] * 9 for _ in range(n)] for n in AGENT_STATES],
         "seconds": 0.01, "steps_per_second": 1e6, "code_version": wcore.__version__, "engine": "kernel",
     }
@@ -245,7 +246,7 @@ def check_forged_results(cluster: Cluster) -> None:
     assert [a["status"] for a in acks] == ["rejected"] * 3
     assert send("forger-b", {"lease": l1, "job_id": j1, "result": fake_result()}) == [  # another worker's lease
         {"job_id": j1, "status": "rejected"}]
-    acks = send("forger-a", {"lease": l2, "job_id": j2, "result": fake_result(F=99.0)},  # j2 is done
+    acks = send("forger-a", {"lease": l2, "job_id": j2, "result": fake_result()},  # j2 is done
                 {"lease": l2, "job_id": j2, "error": "boom"})
     assert [a["status"] for a in acks] == ["duplicate"] * 2
     assert send("forger-a", {"lease": l3, "job_id": j3, "result": fake_result()}) == [  # l3 was released
@@ -282,6 +283,12 @@ def check_forged_results(cluster: Cluster) -> None:
         ({"lease": l1, "job_id": j1, "result": fake_result(engine={"a": 1})}, "result.engine"),
         ({"lease": l1, "job_id": j1, "result": fake_result(ownership=[50.0, "30", 20.0])}, "result.ownership[1]"),
         ({"lease": l1, "job_id": j1, "result": fake_result(code_version="0.0.9")}, "a mixed cluster is refused"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(F=2.5)}, "result.F: is 2.5 but the test's counts"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(P=0.0)}, "result.P: is 0.0 but"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(fitness=1e308)}, "result.fitness: is 1e+308, not c_f*F"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(ownership=[40.0, 40.0, 20.0])},
+         "not the owner table's split"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(owners=[-1] * 2000)}, "result.owners: owns no state"),
     ]
     acks = send("forger-a", *(outcome for outcome, _ in bad))
     assert len(acks) == len(bad)

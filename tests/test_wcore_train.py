@@ -7,7 +7,8 @@ import pytest
 from wcore.config import job_from_config
 from wcore.job import Agent, Job, Result, paper_collection
 from wcore.report import format_owner_map, format_summary, format_w_listing
-from wcore.train import owner_map, rates, run_job, trace_test
+from wcore.scoring import rates
+from wcore.train import owner_map, run_job, trace_test
 from wcore.validate import JobError
 from wcore.wlearning import Outcome
 from wcore.world import World

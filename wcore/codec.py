@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from wcore.job import ACTION_METHODS, COMPROMISE, METHOD_TABLES, TABLE_NAMES, Job, Result, table_shape
+from wcore.scoring import fitness, rates, shares
 from wcore.validate import JobError, as_floats, as_list, as_mapping, check_int, check_name, check_number
 from wcore.world import N_ACTIONS, N_FULL_STATES
 
@@ -98,7 +99,34 @@ def check_wire(data: Any, job: Job | None = None) -> dict[str, Any]:
                 raise JobError(path, "must hold finite numbers only")
         W.append(w)
         Q.append(q)
-    return {"owners": owners, "visits": visits, "W": W, "Q": Q, "tables": _check_tables(d.get("tables", {}), n, job)}
+    tables = _check_tables(d.get("tables", {}), n, job)
+    if job is not None:
+        _check_scores(d, ownership, owners, job)
+    return {"owners": owners, "visits": visits, "W": W, "Q": Q, "tables": tables}
+
+
+def _check_scores(d: dict[str, Any], ownership: tuple[float, ...], owners: np.ndarray, job: Job) -> None:
+    """The scores must be what the counts make under the job (:mod:`wcore.scoring`), exactly:
+    F and P from the deliveries and encounters, the fitness from F and P with the job's weights,
+    the ownership split and the compromise share from the owner table.  So a buggy or hostile
+    worker cannot steer a GA or a ranking with numbers its own tables contradict."""
+    F, P = rates(job, d["delivered"], d["encounters"])
+    for name, value in (("F", F), ("P", P)):
+        if d[name] != value:
+            raise JobError(f"result.{name}", f"is {d[name]!r:.40} but the test's counts "
+                           f"(delivered {d['delivered']}, encounters {d['encounters']}) make {value!r}")
+    expected = fitness(job, F, P)
+    if d["fitness"] != expected:
+        raise JobError("result.fitness", f"is {d['fitness']!r:.40}, not c_f*F - c_p*P = {expected!r}")
+    if not (owners != -1).any():
+        raise JobError("result.owners", "owns no state")
+    split, compromise = shares(tuple(owners.tolist()), len(job.agents))
+    if ownership != split:
+        raise JobError("result.ownership",
+                       f"is {list(ownership)!r:.80}, not the owner table's split {list(split)!r:.80}")
+    if d.get("compromise", 0.0) != compromise:
+        raise JobError("result.compromise",
+                       f"is {d.get('compromise', 0.0)!r:.40}, not the owner table's {compromise!r}")
 
 
 def _check_tables(packed: Any, n: int, job: Job | None) -> dict[str, np.ndarray]:

@@ -25,7 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 
 import wcore
-from wcore.job import COMPROMISE, METHOD_TABLES, Job, Result
+from wcore.job import METHOD_TABLES, Job, Result
+from wcore.scoring import fitness, rates, shares
 from wcore.selection import RULES, Final, engine_for, reference
 from wcore.validate import JobError
 from wcore.wlearning import Outcome
@@ -47,7 +48,7 @@ def run_job(job: Job, engine: str = "kernel") -> Result:
     return Result(
         F=F,
         P=P,
-        fitness=job.fitness.c_f * F - job.fitness.c_p * P,
+        fitness=fitness(job, F, P),
         delivered=outcome.delivered,
         encounters=outcome.encounters,
         ownership=ownership,
@@ -64,27 +65,11 @@ def run_job(job: Job, engine: str = "kernel") -> Result:
     )
 
 
-def rates(job: Job, delivered: int, encounters: int) -> tuple[float, float]:
-    """(F, P): per 100 test steps, or per run when the world runs in runs."""
-    if job.world.run_steps is None:
-        return 100 * delivered / job.test_steps, 100 * encounters / job.test_steps
-    return delivered / job.training.test_runs, encounters / job.training.test_runs
-
-
 def owner_map(job: Job, outcome: Outcome) -> tuple[int, ...]:
     """Owner of each full state by the job's method's rule, -1 where n == 9."""
     owners = RULES[job.training.method].owners(Final.of(job, outcome))
     owners[np.arange(N_FULL_STATES) // N_STRIDE % SENSES["n"] == NONE] = -1
     return tuple(owners.tolist())
-
-
-def shares(owners: tuple[int, ...], n_agents: int) -> tuple[tuple[float, ...], float]:
-    """(each agent's share of the owned states, the compromise share), in percent."""
-    owned = np.asarray(owners)
-    owned = owned[owned != -1]
-    counts = np.bincount(owned[owned >= 0], minlength=n_agents).tolist()
-    total = owned.size
-    return tuple(100.0 * c / total for c in counts), 100.0 * int(np.sum(owned == COMPROMISE)) / total
 
 
 @dataclass(frozen=True)

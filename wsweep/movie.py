@@ -40,7 +40,7 @@ SUFFIXES = (".gif", ".mp4")
 def running_rates(job: Job, t: int, delivered: int, encounters: int) -> tuple[float, float]:
     """(F, P) over the first ``t`` test steps, in the units of the stored result (per 100 steps, or per run).
 
-    After the whole test they are the stored F and P exactly (:func:`wcore.train.rates`).
+    After the whole test they are the stored F and P exactly (:func:`wcore.scoring.rates`).
     """
     per = 100 if job.world.run_steps is None else job.world.run_steps
     return per * delivered / t, per * encounters / t

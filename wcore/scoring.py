@@ -1,0 +1,34 @@
+"""How a job's test is scored (SPEC 3): F and P, the fitness, and the ownership split.
+
+Pure functions of the job and the counts, shared by the run that computes a
+result (:mod:`wcore.train`) and the checks of a result received
+(:func:`wcore.codec.check_wire`), so a result is consistent exactly when it
+was scored this way.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from wcore.job import COMPROMISE, Job
+
+
+def rates(job: Job, delivered: int, encounters: int) -> tuple[float, float]:
+    """(F, P): per 100 test steps, or per run when the world runs in runs."""
+    if job.world.run_steps is None:
+        return 100 * delivered / job.test_steps, 100 * encounters / job.test_steps
+    return delivered / job.training.test_runs, encounters / job.training.test_runs
+
+
+def fitness(job: Job, F: float, P: float) -> float:
+    """The GA's fitness, ``c_f * F - c_p * P``."""
+    return job.fitness.c_f * F - job.fitness.c_p * P
+
+
+def shares(owners: tuple[int, ...], n_agents: int) -> tuple[tuple[float, ...], float]:
+    """(each agent's share of the owned states, the compromise share), in percent."""
+    owned = np.asarray(owners)
+    owned = owned[owned != -1]
+    counts = np.bincount(owned[owned >= 0], minlength=n_agents).tolist()
+    total = owned.size
+    return tuple(100.0 * c / total for c in counts), 100.0 * int(np.sum(owned == COMPROMISE)) / total
