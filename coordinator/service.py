@@ -4,9 +4,11 @@ Zenoh delivers queries and liveliness changes on its own threads; the
 callbacks only put them in :attr:`Coordinator.inbox`.  One thread — the one
 that calls :meth:`Coordinator.serve` — takes them out one at a time, handles
 each against the store, replies and finishes the query.  So the store has one
-writer.  A lease, renewal or release is one transaction; a batch of outcomes
-is one transaction for the results it stores (a refused outcome is counted
-apart), and the reply is sent only after it commits.  Between messages the
+writer.  A lease, renewal or release is one transaction; result messages
+waiting together (up to :data:`GROUP_COMMIT`) are stored in one transaction,
+each message in a savepoint of its own, and each is answered only after that
+commits: one fsync serves them all, and nothing is acknowledged before it is
+durable.  Between messages the
 same thread ends lapsed leases and advances sweeps (:meth:`tick`).
 
 What the coordinator promises against faults and hostile peers:
@@ -56,6 +58,8 @@ log = logging.getLogger("wsweep.coordinator")
 #: Zenoh clients retry a lost router every 1 to 4 s: after a start, a lease whose worker shows no
 #: liveliness token for this long lapses.
 RECONNECT_GRACE = 10.0
+#: Result messages waiting together are stored in one transaction, up to this many.
+GROUP_COMMIT = 32
 #: How soon a worker whose liveliness token is not seen yet should ask again for leases.
 UNSEEN_RETRY = 0.2
 
@@ -154,8 +158,19 @@ class Coordinator:
                 item = self.inbox.get(timeout=max(0.0, next_tick - self.clock()))
             except queue.Empty:
                 continue
-            if item is not None:
+            if item is not None and item[0] == p.KEY_RESULT:
+                self._dispatch_results([item, *self._take_waiting(p.KEY_RESULT, GROUP_COMMIT - 1)])
+            elif item is not None:
                 self._dispatch(item[0], item[1])
+
+    def _take_waiting(self, key: str, limit: int) -> list[tuple[str, Any, float]]:
+        """The messages on ``key`` waiting next in the inbox, in order, up to ``limit``."""
+        taken = []
+        with self.inbox.mutex:
+            waiting = self.inbox.queue
+            while waiting and len(taken) < limit and waiting[0] is not None and waiting[0][0] == key:
+                taken.append(waiting.popleft())
+        return taken
 
     def _drain(self) -> None:
         """Finish every query still waiting, so no querier hangs on a stopped coordinator."""
@@ -182,24 +197,47 @@ class Coordinator:
             self._survive_store_fault(self._liveliness_changed, item)
             return
         with item as query:  # the context manager finishes the query, whatever happens
-            try:
-                raw = query.payload.to_bytes() if query.payload is not None else None
-                request = p.REQUESTS[key].parse(p.decode(raw, key))
-                reply = self._handlers[key](request)
-            except (p.ProtocolError, JobError) as exc:
-                self._survive_store_fault(self.store.count, "rejected_messages")
-                log.warning("rejected %s: %.500s", key, exc)
-                query.reply_err(p.encode_error(str(exc)))
-                return
-            except (p.NotNowError, StoreError) as exc:  # not now: the sender tries again
-                log.info("deferred %s: %s", key, exc)
-                query.reply_err(p.encode_error(str(exc), retry=True))
-                return
-            except Exception as exc:  # a bug: tell the client, keep serving
-                log.error("error handling %s: %s", key, traceback.format_exc())
-                query.reply_err(p.encode_error(f"coordinator error: {exc}", retry=True))
-                return
-            query.reply(key, reply.encode() if isinstance(reply, p.Message) else p.encode(reply))
+            self._send(query, key, self._answer(key, query))
+
+    def _dispatch_results(self, items: list[tuple[str, Any, float]]) -> None:
+        """Result messages that wait together are stored in one transaction — one commit, one
+        fsync for all — and each is answered once that commits; then sweeps advance."""
+        try:
+            with self.store.transaction():
+                answers = [self._answer(p.KEY_RESULT, query) for _, query, _ in items]
+        except StoreError as exc:
+            log.info("deferred %d result message(s): %s", len(items), exc)
+            answers = [(False, p.encode_error(str(exc), retry=True))] * len(items)
+        for (_, query, _), answer in zip(items, answers):
+            with query:
+                self._send(query, p.KEY_RESULT, answer)
+        self._survive_store_fault(self._advance_sweeps)
+
+    @staticmethod
+    def _send(query: zenoh.Query, key: str, answer: tuple[bool, bytes]) -> None:
+        ok, payload = answer
+        if ok:
+            query.reply(key, payload)
+        else:
+            query.reply_err(payload)
+
+    def _answer(self, key: str, query: zenoh.Query) -> tuple[bool, bytes]:
+        """(True, the reply) or (False, the error reply) to one request; never raises."""
+        try:
+            raw = query.payload.to_bytes() if query.payload is not None else None
+            request = p.REQUESTS[key].parse(p.decode(raw, key))
+            reply = self._handlers[key](request)
+            return True, reply.encode() if isinstance(reply, p.Message) else p.encode(reply)
+        except (p.ProtocolError, JobError) as exc:
+            self._survive_store_fault(self.store.count, "rejected_messages")
+            log.warning("rejected %s: %.500s", key, exc)
+            return False, p.encode_error(str(exc))
+        except (p.NotNowError, StoreError) as exc:  # not now: the sender tries again
+            log.info("deferred %s: %s", key, exc)
+            return False, p.encode_error(str(exc), retry=True)
+        except Exception as exc:  # a bug: tell the client, keep serving
+            log.error("error handling %s: %s", key, traceback.format_exc())
+            return False, p.encode_error(f"coordinator error: {exc}", retry=True)
 
     def tick(self, now: float) -> None:
         """Periodic work: end leases past their deadline, advance and finish sweeps."""
@@ -302,7 +340,6 @@ class Coordinator:
                 answers.append(p.AckItem(outcome.job_id if outcome is not None else None, p.Ack.REJECTED, reason))
             else:
                 answers.append(p.AckItem(outcome.job_id, next(acks)))
-        self._advance_sweeps()
         return p.ResultReply(tuple(answers))
 
     def _check_outcome(self, raw: Any, k: int) -> tuple[p.Outcome | None, str]:

@@ -149,6 +149,7 @@ class Store:
         if not exists and not create:
             raise StoreError(f"no store at {path!r} (a coordinator creates it with --db {path})")
         self.db: sqlite3.Connection | None = None
+        self._depth = 0  # savepoints open inside the current transaction
         try:
             self.db = self._connect(readonly, timeout)
             # Nothing is written before the file is known to be a store this wsweep may change.
@@ -244,7 +245,15 @@ class Store:
 
     @contextmanager
     def transaction(self) -> Iterator[sqlite3.Connection]:
-        """One write transaction: all of the block's changes, or none of them."""
+        """One write transaction: all of the block's changes, or none of them.
+
+        Inside another transaction it is a savepoint: its changes are undone alone if the block
+        raises, and they are durable only when the outermost transaction commits (the
+        coordinator stores several result messages in one commit so).
+        """
+        if self.db.in_transaction:
+            yield from self._savepoint()
+            return
         try:
             self.db.execute("BEGIN IMMEDIATE")
         except sqlite3.OperationalError as exc:
@@ -258,6 +267,20 @@ class Store:
             if isinstance(exc, sqlite3.OperationalError):  # read-only, locked, disk full, I/O
                 raise StoreError(f"{self.path!r}: {_explain(exc)}") from None
             raise
+
+    def _savepoint(self) -> Iterator[sqlite3.Connection]:
+        self._depth += 1
+        name = f"nested{self._depth}"
+        self.db.execute(f"SAVEPOINT {name}")
+        try:
+            yield self.db
+            self.db.execute(f"RELEASE {name}")
+        except BaseException:
+            self.db.execute(f"ROLLBACK TO {name}")
+            self.db.execute(f"RELEASE {name}")
+            raise
+        finally:
+            self._depth -= 1
 
     # -- sweeps -----------------------------------------------------------------
 
@@ -433,43 +456,59 @@ class Store:
         to a network blip.  Anything else is counted and ignored.
         """
         now = time.time() if now is None else now
-        acks = []
+        acks: list[Ack] = []
+        stored: list[tuple[Outcome, int]] = []  # (outcome, sweep id)
         with self.transaction() as db:
+            found = self._attempts_of([o.lease for o in outcomes])
+            settled: dict[int, Ack] = {}  # jobs this batch already stored a result or an error for
             for outcome in outcomes:
-                lease, job_id = outcome.lease, outcome.job_id
-                attempt = db.execute("SELECT job_id, worker, outcome FROM attempts WHERE lease = ?",
-                                     (lease,)).fetchone()
-                job = db.execute("SELECT state, lease, sweep_id FROM jobs WHERE id = ?", (job_id,)).fetchone()
-                if attempt is None or job is None or attempt["job_id"] != job_id or attempt["worker"] != worker:
+                row = found.get(outcome.lease)
+                if row is None or row["job_id"] != outcome.job_id or row["worker"] != worker:
                     ack = Ack.REJECTED
-                elif job["state"] == JobState.DONE:
+                elif row["state"] == JobState.DONE or settled.get(outcome.job_id) is Ack.STORED:
                     ack = Ack.DUPLICATE
-                elif job["lease"] != lease and not (outcome.result is not None and job["lease"] is None
-                                                    and job["state"] in (JobState.QUEUED, JobState.FAILED)
-                                                    and attempt["outcome"] == AttemptState.LAPSED):
+                elif outcome.job_id in settled or (row["current"] != outcome.lease and not (
+                        outcome.result is not None and row["current"] is None
+                        and row["state"] in (JobState.QUEUED, JobState.FAILED)
+                        and row["outcome"] == AttemptState.LAPSED)):
                     ack = Ack.LATE  # an error; a result while another worker holds the job, or after a release
                 elif outcome.result is not None:  # under its lease, or late with no one else holding the job
-                    result = outcome.result
-                    db.execute(
-                        "INSERT INTO results (job_id, sweep_id, F, P, fitness, ownership, body, worker, stored)"
-                        " VALUES (?,?,?,?,?,?,?,?,?)",
-                        (job_id, job["sweep_id"], result["F"], result["P"], result["fitness"],
-                         json.dumps(result["ownership"]), json.dumps(result), worker, now),
-                    )
-                    db.execute(
-                        "UPDATE jobs SET state = ?, lease = NULL, deadline = NULL, error = NULL, updated = ?"
-                        " WHERE id = ?",
-                        (JobState.DONE, now, job_id),
-                    )
-                    self._end_attempt(lease, AttemptState.STORED, None, now)
+                    stored.append((outcome, row["sweep_id"]))
                     ack = Ack.STORED
                 else:
-                    self._fail_attempt(job_id, lease, AttemptState.ERROR, outcome.error, now)
+                    self._fail_attempt(outcome.job_id, outcome.lease, AttemptState.ERROR, outcome.error, now)
                     ack = Ack.RECORDED
-                if ack in (Ack.REJECTED, Ack.DUPLICATE, Ack.LATE):
-                    self._count(f"{ack.value}_outcomes")
+                if ack in (Ack.STORED, Ack.RECORDED):
+                    settled[outcome.job_id] = ack
                 acks.append(ack)
+            db.executemany(
+                "INSERT INTO results (job_id, sweep_id, F, P, fitness, ownership, body, worker, stored)"
+                " VALUES (?,?,?,?,?,?,?,?,?)",
+                [(o.job_id, sweep_id, o.result["F"], o.result["P"], o.result["fitness"],
+                  json.dumps(o.result["ownership"]), json.dumps(o.result, separators=(",", ":")), worker, now)
+                 for o, sweep_id in stored],
+            )
+            db.executemany("UPDATE jobs SET state = ?, lease = NULL, deadline = NULL, error = NULL, updated = ?"
+                           " WHERE id = ?", [(JobState.DONE, now, o.job_id) for o, _ in stored])
+            db.executemany("UPDATE attempts SET outcome = ?, error = NULL, ended = ? WHERE lease = ?",
+                           [(AttemptState.STORED, now, o.lease) for o, _ in stored])
+            for ack in (Ack.REJECTED, Ack.DUPLICATE, Ack.LATE):
+                if ack in acks:
+                    self._count(f"{ack.value}_outcomes", acks.count(ack))
         return acks
+
+    def _attempts_of(self, leases: list[str]) -> dict[str, dict[str, Any]]:
+        """(Inside a transaction.) Each known lease's attempt with its job's state, current lease and sweep."""
+        found: dict[str, dict[str, Any]] = {}
+        for k in range(0, len(leases), 500):  # SQLite's limit on bound parameters is far above a batch
+            chunk = leases[k:k + 500]
+            for row in self.db.execute(
+                "SELECT a.lease, a.job_id, a.worker, a.outcome, j.state, j.lease AS current, j.sweep_id"
+                f" FROM attempts a JOIN jobs j ON j.id = a.job_id WHERE a.lease IN ({','.join('?' * len(chunk))})",
+                chunk,
+            ):
+                found[row["lease"]] = dict(row)
+        return found
 
     def fail_refused(self, worker: str, refused: list[tuple[str, int, str]], now: float | None = None) -> None:
         """Outcomes refused for good, as ``(lease, job_id, reason)``: each fails its attempt with the

@@ -193,6 +193,8 @@ def test_aliases_and_merges_that_stay_small_still_load():
 def test_an_error_quotes_a_huge_value_cut_short(config):
     from wcore.sweep import parse_sweep
 
+    base = {} if config.get("kind") == "ga" else {"grid": {"rewards.r1": [0.1]}}
     with pytest.raises(JobError) as caught:
-        parse_sweep({"grid": {"rewards.r1": [0.1]}, **config})
+        parse_sweep({**base, **config})
+    assert "is only for kind" not in str(caught.value)  # the value itself was refused
     assert len(str(caught.value)) < 400, str(caught.value)[:500]

@@ -167,7 +167,8 @@ def test_a_job_past_its_time_limit_is_stopped_and_its_worker_process_replaced(cl
     (failed,) = status["failed_jobs"]
     assert failed["attempts"] == 2 and "passed its time limit (training.time_limit, 1 s)" in failed["error"]
     assert pool.poll() is None  # the pool lives on; its worker processes were replaced
-    assert cluster.logs().count("gave up on a job past its time limit; starting a fresh one") == 2
+    wait_for(lambda: cluster.logs().count("gave up on a job past its time limit; starting a fresh one") == 2, 30,
+             what="the pool to replace its worker process twice")
     after = cluster.submit(tiny_grid())
     cluster.wait_done(after, 60)
     assert_exact(cluster.db, after)

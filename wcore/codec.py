@@ -120,7 +120,7 @@ def _check_scores(d: dict[str, Any], ownership: tuple[float, ...], owners: np.nd
         raise JobError("result.fitness", f"is {d['fitness']!r:.40}, not c_f*F - c_p*P = {expected!r}")
     if not (owners != -1).any():
         raise JobError("result.owners", "owns no state")
-    split, compromise = shares(tuple(owners.tolist()), len(job.agents))
+    split, compromise = shares(owners, len(job.agents))
     if ownership != split:
         raise JobError("result.ownership",
                        f"is {list(ownership)!r:.80}, not the owner table's split {list(split)!r:.80}")

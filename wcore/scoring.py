@@ -8,6 +8,8 @@ was scored this way.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from wcore.job import COMPROMISE, Job
@@ -25,10 +27,12 @@ def fitness(job: Job, F: float, P: float) -> float:
     return job.fitness.c_f * F - job.fitness.c_p * P
 
 
-def shares(owners: tuple[int, ...], n_agents: int) -> tuple[tuple[float, ...], float]:
-    """(each agent's share of the owned states, the compromise share), in percent."""
-    owned = np.asarray(owners)
-    owned = owned[owned != -1]
-    counts = np.bincount(owned[owned >= 0], minlength=n_agents).tolist()
-    total = owned.size
-    return tuple(100.0 * c / total for c in counts), 100.0 * int(np.sum(owned == COMPROMISE)) / total
+def shares(owners: Sequence[int] | np.ndarray, n_agents: int) -> tuple[tuple[float, ...], float]:
+    """(each agent's share of the owned states, the compromise share), in percent.
+
+    ``owners`` holds an agent index, :data:`~wcore.job.COMPROMISE` or -1 (not owned) per state.
+    """
+    counts = np.bincount(np.asarray(owners, dtype=np.int64) + 2, minlength=n_agents + 2).tolist()
+    compromise, agents = counts[2 + COMPROMISE], counts[2:]
+    total = compromise + sum(agents)
+    return tuple(100.0 * c / total for c in agents), 100.0 * compromise / total

@@ -63,6 +63,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _check_workers(cluster: LocalCluster) -> None:
+    if cluster.coordinator is not None and cluster.coordinator.poll() is not None:
+        raise ServiceError(f"the local coordinator exited (status {cluster.coordinator.returncode}); "
+                           "run with -v to see why")
     if all(worker.poll() is not None for worker in cluster.workers):
         codes = ", ".join(str(worker.returncode) for worker in cluster.workers)
         raise ServiceError(f"every local worker process exited (exit codes {codes}); run with -v to see why")
