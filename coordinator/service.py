@@ -19,6 +19,7 @@ import threading
 import time
 import traceback
 from collections.abc import Callable
+from types import ModuleType
 from typing import Any
 
 import zenoh
@@ -169,13 +170,13 @@ class Coordinator:
         self.store.resume_leases(self.clock() + self.lease_seconds + RECONNECT_GRACE)
 
     def _advance_sweeps(self) -> None:
-        """Let each running sweep queue what comes next (a grid's next chunk, a GA's next generation)."""
+        """Let each running sweep queue what comes next (a grid's next chunk, a GA's next generation,
+        a study's next batch)."""
         for sweep in self.store.running_sweeps():
             config = self._config(sweep)
             if config is None:
                 continue
-            driver = ga_driver if sweep["kind"] == "ga" else grid_driver
-            if driver.advance(self.store, sweep, config, self.clock()):
+            if driver(sweep["kind"]).advance(self.store, sweep, config, self.clock()):
                 self._wake()
 
     def _config(self, sweep: Any) -> SweepConfig | None:
@@ -307,5 +308,13 @@ class Coordinator:
 
 def submit_sweep(store: Store, config: SweepConfig, source: str, now: float) -> int:
     """Store a validated sweep and its first jobs; returns its id."""
-    driver = ga_driver if config.kind == "ga" else grid_driver
-    return driver.start(store, config, source, now)
+    return driver(config.kind).start(store, config, source, now)
+
+
+def driver(kind: str) -> ModuleType:
+    """The module that runs sweeps of a kind (``start`` and ``advance``)."""
+    if kind == "optuna":
+        from coordinator import optuna_driver  # imports Optuna: only once a study runs
+
+        return optuna_driver
+    return ga_driver if kind == "ga" else grid_driver

@@ -1,4 +1,4 @@
-"""The central store: sweeps, jobs, attempts, results and GA generations in SQLite.
+"""The central store: sweeps, jobs, attempts, results, GA generations and Optuna trials in SQLite.
 
 The store is the source of truth.  Every state change is one transaction
 (``BEGIN IMMEDIATE``), so a coordinator killed at any moment leaves either the
@@ -102,6 +102,19 @@ MIGRATIONS: tuple[str, ...] = (
     -- Grid sweeps queue their jobs a chunk at a time: points whose jobs are in the store.
     -- NULL: every job was stored at submission.
     ALTER TABLE sweeps ADD COLUMN materialized INTEGER;
+    """,
+    """
+    -- Optuna sweeps: the study's trials in the order asked; the study is rebuilt from them (wcore.study.replay).
+    CREATE TABLE trials (
+        sweep_id    INTEGER NOT NULL REFERENCES sweeps(id),
+        number      INTEGER NOT NULL,       -- the trial's number in the study: the order it was asked in
+        batch       INTEGER NOT NULL,       -- the batch it was asked in, from 0
+        genome      TEXT NOT NULL,          -- JSON list, one value per gene
+        point       INTEGER NOT NULL,       -- the point evaluating it (equal genomes share one)
+        told        INTEGER NOT NULL DEFAULT 0,  -- 1 once the study was told its objective values
+        objective_values TEXT,              -- JSON list once told; NULL while not, or if its jobs all failed
+        PRIMARY KEY (sweep_id, number)
+    );
     """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
@@ -532,6 +545,48 @@ class Store:
             (json.dumps(fitness), best, mean, sweep_id, generation),
         )
 
+    # -- Optuna trials ------------------------------------------------------------
+
+    def insert_trials(self, sweep_id: int, batch: int, first: int, genomes: list[list[float]],
+                      points: list[int]) -> None:
+        """Inside a transaction: a batch of trials just asked, numbered from ``first``, and their points."""
+        self.db.executemany(
+            "INSERT INTO trials (sweep_id, number, batch, genome, point) VALUES (?,?,?,?,?)",
+            ((sweep_id, first + k, batch, json.dumps(genome), point)
+             for k, (genome, point) in enumerate(zip(genomes, points, strict=True))),
+        )
+
+    def tell_trials(self, sweep_id: int, values: dict[int, list[float] | None]) -> None:
+        """Inside a transaction: trials (by number) told their objective values (None: failed)."""
+        self.db.executemany(
+            "UPDATE trials SET told = 1, objective_values = ? WHERE sweep_id = ? AND number = ?",
+            ((None if v is None else json.dumps(v), sweep_id, number) for number, v in values.items()),
+        )
+
+    def trials(self, sweep_id: int) -> list[sqlite3.Row]:
+        """A sweep's trials in the order asked: ``number, batch, genome, point, told, objective_values``."""
+        return self.db.execute(
+            "SELECT number, batch, genome, point, told, objective_values FROM trials WHERE sweep_id = ?"
+            " ORDER BY number", (sweep_id,)
+        ).fetchall()
+
+    def trial_count(self, sweep_id: int) -> int:
+        return self.db.execute("SELECT COUNT(*) FROM trials WHERE sweep_id = ?", (sweep_id,)).fetchone()[0]
+
+    def point_scores(self, sweep_id: int, points: list[int]) -> dict[int, list[tuple[float, float, float]]]:
+        """The stored ``(F, P, fitness)`` of each replicate of these points, in replicate order."""
+        marks = ",".join("?" * len(points))
+        scores: dict[int, list[tuple[float, float, float]]] = {}
+        for point, f, p, fitness in self.db.execute(
+            "SELECT j.point, r.F, r.P, r.fitness FROM results r JOIN jobs j ON j.id = r.job_id"
+            f" WHERE r.sweep_id = ? AND j.point IN ({marks}) ORDER BY j.point, j.replicate",
+            (sweep_id, *points),
+        ):
+            scores.setdefault(point, []).append((f, p, fitness))
+        return scores
+
+    # -- points -------------------------------------------------------------------
+
     def points_by_params(self, sweep_id: int) -> dict[str, int]:
         """Every point of a sweep so far, by its params JSON text."""
         return {
@@ -606,7 +661,7 @@ class Store:
     def snapshot(self) -> dict[str, list[tuple]]:
         """Every row of every table but the counters, in insertion order: to check that nothing changed."""
         return {table: [tuple(row) for row in self.db.execute(f"SELECT * FROM {table} ORDER BY rowid")]
-                for table in ("sweeps", "jobs", "attempts", "results", "generations")}
+                for table in ("sweeps", "jobs", "attempts", "results", "generations", "trials")}
 
 
 def _explain(exc: sqlite3.DatabaseError) -> str:

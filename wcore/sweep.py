@@ -3,13 +3,14 @@
 A sweep config is a job config (see :mod:`wcore.config`) with these keys added::
 
     name: paper-systematic   # default: the config file's name
-    kind: grid               # grid | ga
+    kind: grid               # grid | ga | optuna
     seed: 1                  # the sweep seed: every job's seed derives from it
     replicates: 1            # seeds per point; rankings use the mean and show the spread
     retries: 2               # a failing job is tried 1 + retries times, then marked failed
     grid:                    # kind grid: dotted path -> list of values (cartesian product)
       rewards.r1: [0.1, 0.3, 0.5, 0.7, 0.9]
     ga: {...}                # kind ga: see wcore.ga.GAConfig
+    optuna: {...}            # kind optuna: see wcore.search.SearchConfig
 
 Seeds: replicate ``k`` of *every* point runs with the same job seed
 ``job_seed(seed, k)`` (common random numbers), so two points differ only in
@@ -32,8 +33,10 @@ from wcore.config import JOB_KEYS, apply_overrides, job_from_config, load_yaml, 
 from wcore.job import MAX_SEED, Job
 from wcore.validate import JobError, as_mapping, check_int
 
-SWEEP_KEYS = {"name", "kind", "seed", "replicates", "retries", "grid", "ga"}
-KINDS = ("grid", "ga")
+#: Each kind of sweep and the section that says what it varies.
+SECTIONS = {"grid": "grid", "ga": "ga", "optuna": "optuna"}
+KINDS = tuple(SECTIONS)
+SWEEP_KEYS = {"name", "kind", "seed", "replicates", "retries", *SECTIONS.values()}
 #: The largest sweep accepted: points x replicates (or population x generations x replicates).
 MAX_JOBS = 1_000_000
 #: Paths a grid may vary: a reward parameter or a field of world, training or fitness.
@@ -52,6 +55,7 @@ class SweepConfig:
     base: dict[str, Any]
     grid: tuple[tuple[str, tuple[Any, ...]], ...] = ()
     ga: Any = None
+    search: Any = None  # kind optuna: the wcore.search.SearchConfig
 
     @property
     def n_points(self) -> int:
@@ -61,6 +65,8 @@ class SweepConfig:
     def n_jobs(self) -> int:
         if self.kind == "ga":
             return self.ga.max_evaluations * self.replicates
+        if self.kind == "optuna":
+            return self.search.budget * self.replicates
         return self.n_points * self.replicates
 
     def job(self, params: dict[str, Any], replicate: int) -> Job:
@@ -87,8 +93,10 @@ class SweepConfig:
         d.update(name=self.name, kind=self.kind, seed=self.seed, replicates=self.replicates, retries=self.retries)
         if self.kind == "grid":
             d["grid"] = {path: list(values) for path, values in self.grid}
-        else:
+        elif self.kind == "ga":
             d["ga"] = self.ga.to_dict()
+        else:
+            d["optuna"] = self.search.to_dict()
         return d
 
 
@@ -130,24 +138,33 @@ def parse_sweep(data: Any, default_name: str = "sweep") -> SweepConfig:
     base = {key: value for key, value in d.items() if key in JOB_KEYS and key != "seed"}
     job_from_config(base)  # the base must itself be a valid job
     config = SweepConfig(name=name, kind=kind, seed=seed, replicates=replicates, retries=retries, base=base)
+    for other, section in SECTIONS.items():
+        if other != kind and section in d:
+            raise JobError(section, f"is only for kind: {other}")
     if kind == "grid":
-        if "ga" in d:
-            raise JobError("ga", "is only for kind: ga")
         config = replace(config, grid=_parse_grid(d.get("grid"), base, replicates))
-    else:
-        if "grid" in d:
-            raise JobError("grid", "is only for kind: grid")
+    elif kind == "ga":
         from wcore.ga import GAConfig
 
         config = replace(config, ga=GAConfig.from_dict(d.get("ga", {}), "ga"))
-        used = used_reward_params(base)
-        for gene in config.ga.genes:
-            if gene.name not in used:
-                raise JobError(f"ga.genes.{gene.name}", _unused(gene.name, used))
-            config.job({f"rewards.{gene.name}": gene.lo}, 0)
+        _check_genes(config, config.ga.genes, "ga")
+    else:
+        from wcore.search import SearchConfig
+
+        config = replace(config, search=SearchConfig.from_dict(d.get("optuna", {}), "optuna"))
+        _check_genes(config, config.search.genes, "optuna")
     if config.n_jobs > MAX_JOBS:
-        raise JobError("grid" if kind == "grid" else "ga", f"asks for {config.n_jobs} jobs; at most {MAX_JOBS}")
+        raise JobError(SECTIONS[kind], f"asks for {config.n_jobs} jobs; at most {MAX_JOBS}")
     return config
+
+
+def _check_genes(config: SweepConfig, genes: tuple[Any, ...], section: str) -> None:
+    """Every gene names a reward parameter some agent uses, and its bounds make valid jobs."""
+    used = used_reward_params(config.base)
+    for gene in genes:
+        if gene.name not in used:
+            raise JobError(f"{section}.genes.{gene.name}", _unused(gene.name, used))
+        config.job({f"rewards.{gene.name}": gene.lo}, 0)
 
 
 def _parse_grid(grid: Any, base: dict[str, Any], replicates: int) -> tuple[tuple[str, tuple[Any, ...]], ...]:
