@@ -13,6 +13,8 @@ from typing import Any
 from coordinator.store import Store
 from wcore import codec
 from wcore.config import job_from_config
+from wcore.ranking import pareto_front
+from wcore.search import Objective
 from wcore.sweep import point_name
 from wcore.validate import JobError
 
@@ -32,6 +34,9 @@ def sweep_summary(store: Store, sweep: Any) -> dict[str, Any]:
     if sweep["kind"] == "ga":
         summary["generation"] = store.current_generation(sweep["id"])
         summary["generations"] = json.loads(sweep["config"])["ga"]["generations"]
+    if sweep["kind"] == "optuna":
+        summary["trials"] = store.trial_count(sweep["id"])
+        summary["budget"] = json.loads(sweep["config"])["optuna"]["budget"]
     return summary
 
 
@@ -57,7 +62,7 @@ def sweep_report(store: Store, sweep: Any) -> dict[str, Any]:
         {"job_id": f["id"], "params": json.loads(f["params"]), "attempts": f["attempts"], "error": f["error"]}
         for f in store.failed_jobs(sweep["id"])
     ]
-    return {
+    report = {
         "sweep": sweep_summary(store, sweep),
         "agents": agents,
         "varying": _varying(config),
@@ -65,6 +70,44 @@ def sweep_report(store: Store, sweep: Any) -> dict[str, Any]:
         "rows": rows,
         "generations": generations,
         "failed": failed,
+    }
+    if sweep["kind"] == "optuna":
+        report["study"] = study_document(store, sweep["id"], config["optuna"], rows)
+    return report
+
+
+def study_document(store: Store, sweep_id: int, search: dict[str, Any], rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """An Optuna sweep's study: its trials in order, the best so far after each told trial (one
+    objective), and the Pareto front of the evaluated genomes (one objective: the best genome)."""
+    objectives = [Objective.parse(text, "optuna.objectives") for text in search["objectives"]]
+    trials = [
+        {
+            "number": t["number"],
+            "batch": t["batch"],
+            "point": t["point"],
+            "told": bool(t["told"]),
+            "values": None if t["objective_values"] is None else json.loads(t["objective_values"]),
+        }
+        for t in store.trials(sweep_id)
+    ]
+    best_so_far = []
+    if len(objectives) == 1:
+        best = None
+        pick = max if objectives[0].maximize else min
+        for t in trials:
+            if t["values"] is not None:
+                best = t["values"][0] if best is None else pick(best, t["values"][0])
+            if t["told"]:
+                best_so_far.append({"trial": t["number"], "value": None if t["values"] is None else t["values"][0],
+                                    "best": best})
+    return {
+        "sampler": search["sampler"],
+        "objectives": [str(o) for o in objectives],
+        "budget": search["budget"],
+        "batch": search["batch"],
+        "trials": trials,
+        "best_so_far": best_so_far,
+        "front": pareto_front(rows, objectives),
     }
 
 
@@ -88,8 +131,8 @@ def _aggregate(point: int, results: list[Any]) -> dict[str, Any]:
 
 
 def _varying(config: dict[str, Any]) -> list[str]:
-    if config.get("kind") == "ga":
-        return [f"rewards.{name}" for name in config["ga"]["genes"]]
+    if config.get("kind") in ("ga", "optuna"):
+        return [f"rewards.{name}" for name in config[config["kind"]]["genes"]]
     return list(config.get("grid", {}))
 
 

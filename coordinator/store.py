@@ -104,7 +104,7 @@ MIGRATIONS: tuple[str, ...] = (
     ALTER TABLE sweeps ADD COLUMN materialized INTEGER;
     """,
     """
-    -- Optuna sweeps: the study's trials in the order asked; the study is rebuilt from them (wcore.study.replay).
+    -- Optuna sweeps: the study's trials in the order asked, from which the study is rebuilt (wcore.study.replay).
     CREATE TABLE trials (
         sweep_id    INTEGER NOT NULL REFERENCES sweeps(id),
         number      INTEGER NOT NULL,       -- the trial's number in the study: the order it was asked in
@@ -112,7 +112,7 @@ MIGRATIONS: tuple[str, ...] = (
         genome      TEXT NOT NULL,          -- JSON list, one value per gene
         point       INTEGER NOT NULL,       -- the point evaluating it (equal genomes share one)
         told        INTEGER NOT NULL DEFAULT 0,  -- 1 once the study was told its objective values
-        objective_values TEXT,              -- JSON list once told; NULL while not, or if its jobs all failed
+        objective_values TEXT,              -- JSON list once told, NULL before, or if its jobs all failed
         PRIMARY KEY (sweep_id, number)
     );
     """,

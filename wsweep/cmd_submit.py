@@ -31,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
     text, config = read_config(args.config, args.overrides)
     with service(args) as remote:
         sweep_id = submit(remote, args.config, text, args.overrides)
-        at_most = " at most" if config.kind == "ga" else ""
+        at_most = " at most" if config.kind in ("ga", "optuna") else ""
         print(f"submitted sweep '{config.name}' ({config.kind}, {config.n_jobs} jobs{at_most})")
         if args.wait:
             wait(remote, sweep_id)

@@ -24,19 +24,22 @@ class Progress:
     def update(self, sweep: dict[str, Any], workers: int) -> None:
         c = sweep["counts"]
         done = c["done"] + c["failed"]
-        total = max(sweep["total"], done + c["queued"] + c["leased"]) if sweep["kind"] == "ga" else sweep["total"]
+        searched = sweep["kind"] in ("ga", "optuna")  # the total is at most: a repeated genome is not re-evaluated
+        total = max(sweep["total"], done + c["queued"] + c["leased"]) if searched else sweep["total"]
         now = time.monotonic()
         if self.first_done is None:
             self.first_done = done
         elapsed = now - self.started
         rate = (done - self.first_done) / elapsed if elapsed > 0 else 0.0
-        left = sweep["total"] - done if sweep["kind"] != "ga" else None
+        left = sweep["total"] - done if not searched else None
         eta = f"ETA {_duration(left / rate)}" if rate > 0 and left is not None else "ETA -"
         filled = int(self.width * done / total) if total else self.width
         bar = "#" * filled + "." * (self.width - filled)
         gen = ""
         if sweep["kind"] == "ga" and sweep.get("generation") is not None:
             gen = f"gen {sweep['generation'] + 1}/{sweep['generations']}  "
+        if sweep["kind"] == "optuna":
+            gen = f"trial {sweep['trials']}  "
         failed = f"  {c['failed']} failed" if c["failed"] else ""
         line = (f"[{bar}] {gen}{done}/{total} jobs{failed}  {rate:.1f} jobs/s  {eta}  "
                 f"workers {workers}  {_duration(elapsed)}")

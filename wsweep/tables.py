@@ -30,6 +30,11 @@ def _number(value: float | None, sd: float | None = None, n: int = 1, digits: in
     return f"{text} ±{sd:.{digits}f}" if n > 1 and sd is not None else text
 
 
+def _value(value: Any) -> str:
+    """A point's value as a table shows it: floats to 6 significant digits (a sampler's are exact)."""
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
 def _render(header: list[str], rows: list[list[str]]) -> str:
     widths = [max(len(str(cell)) for cell in column) for column in zip(header, *rows)]
     lines = ["  ".join(str(cell).rjust(w) for cell, w in zip(line, widths)) for line in [header, *rows]]
@@ -46,7 +51,7 @@ def result_rows_table(report: dict[str, Any], rows: list[dict[str, Any]]) -> str
         lines.append([
             str(rank),
             str(row["job_ids"][0]),
-            *(f"{row['params'].get(path)}" for path in varying),
+            *(_value(row["params"].get(path)) for path in varying),
             _number(row["F"], row["F_sd"], row["n"]),
             _number(row["P"], row["P_sd"], row["n"]),
             _number(row["fitness"], row["fitness_sd"], row["n"]),
@@ -71,6 +76,8 @@ def format_results(report: dict[str, Any], rank: str, top: int) -> str:
     rows = report["rows"]
     if report["sweep"]["kind"] == "ga":
         parts.append(format_ga(report, rows))
+    elif report["sweep"]["kind"] == "optuna":
+        parts.append(format_study(report, top))
     elif rank == "F":
         parts += ["", f"Best foragers (highest F), top {top}:", result_rows_table(report, ranked(rows, "F")[:top]),
                   "", f"Best predator-avoiders (lowest P, then highest F), top {top}:",
@@ -105,6 +112,35 @@ def format_ga(report: dict[str, Any], rows: list[dict[str, Any]]) -> str:
                  "yes" if g["complete"] else "evaluating"] for g in report["generations"]]
         parts += ["", "Generations:", _render(["gen", "size", "best", "mean", "complete"], gens)]
     return "\n".join(parts)
+
+
+def format_study(report: dict[str, Any], top: int) -> str:
+    """An Optuna sweep: the best genome and the best so far per batch (one objective), or the Pareto set."""
+    study = report["study"]
+    weights = report["fitness_weights"]
+    told = sum(t["told"] for t in study["trials"])
+    goals = ", ".join(f"{o.removeprefix('-')} {'minimised' if o.startswith('-') else 'maximised'}"
+                      for o in study["objectives"])
+    parts = [f"fitness = {weights.get('c_f', 1)}*F - {weights.get('c_p', 1)}*P",
+             f"{study['sampler']} sampler, {goals}: {len(report['rows'])} of {study['budget']} genomes evaluated, "
+             f"{told} of {len(study['trials'])} trials told, in batches of {study['batch']}"]
+    if len(study["objectives"]) == 1:
+        if study["front"]:
+            parts += ["", "Best genome:", result_rows_table(report, study["front"][:1])]
+        curve = [[str(batch), str(last["trial"] + 1), _number(last["best"])]
+                 for batch, last in _batch_ends(study).items()]
+        if curve:
+            parts += ["", "Best so far:", _render(["batch", "trials", "best"], curve)]
+    elif study["front"]:
+        parts += ["", f"Pareto set ({len(study['front'])} genomes no other beats in every objective), "
+                      f"top {top} by {study['objectives'][0]}:", result_rows_table(report, study["front"][:top])]
+    return "\n".join(parts)
+
+
+def _batch_ends(study: dict[str, Any]) -> dict[int, dict[str, Any]]:
+    """Each told batch's last entry of the best-so-far curve."""
+    batch_of = {t["number"]: t["batch"] for t in study["trials"]}
+    return {batch_of[entry["trial"]]: entry for entry in study["best_so_far"]}
 
 
 def format_status(status: dict[str, Any]) -> str:
