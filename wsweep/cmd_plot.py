@@ -28,7 +28,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         description="Draw PNG files into DIR and print their paths. For a grid sweep: F against P for every "
         "point with the best foragers and avoiders labelled (sweep-ID-F-vs-P.png), and each point's F and P "
         "as mean ± sd over its seeds (sweep-ID-replicates.png). For a GA sweep: the best and mean fitness "
-        "per generation (sweep-ID-fitness.png). With --result: the owner of every state, one panel per "
+        "per generation (sweep-ID-fitness.png). For an Optuna sweep: the Pareto front over every evaluated "
+        "genome (sweep-ID-front.png; F against P for one objective) and, for one objective, each trial's "
+        "value and the best so far (sweep-ID-best-so-far.png). With --result: the owner of every state, one panel per "
         "predator direction p (result-ID-owners.png).",
         epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -79,10 +81,16 @@ def sweep_units(source: Any, report: dict[str, Any]) -> str:
 
 
 def sweep_figures(report: dict[str, Any], per: str, top: int) -> dict[str, Figure]:
-    """File name -> figure for a sweep's report: a GA's fitness curve, a grid's scatter and replicates."""
+    """File name -> figure for a sweep's report: a GA's fitness curve, a study's front and best so far,
+    a grid's scatter and replicates."""
     sweep_id = report["sweep"]["id"]
     if report["sweep"]["kind"] == "ga":
         return {f"sweep-{sweep_id}-fitness.png": plots.ga_figure(report, per)}
+    if report["sweep"]["kind"] == "optuna":
+        figures = {f"sweep-{sweep_id}-front.png": plots.front_figure(report, per)}
+        if len(report["study"]["objectives"]) == 1:
+            figures[f"sweep-{sweep_id}-best-so-far.png"] = plots.best_so_far_figure(report)
+        return figures
     return {
         f"sweep-{sweep_id}-F-vs-P.png": plots.scatter_figure(report, per, top),
         f"sweep-{sweep_id}-replicates.png": plots.replicates_figure(report, per),

@@ -11,7 +11,11 @@ Figures are drawn on the Agg canvas directly (no pyplot, no display);
 - :func:`scatter_figure`: a grid sweep's points, F against P, mean ± sd over the
   replicates, the best foragers and the best predator-avoiders labelled;
 - :func:`replicates_figure`: every point's F and P, mean ± sd, points ranked by F;
-- :func:`ga_figure`: a GA sweep's best and mean fitness per generation.
+- :func:`ga_figure`: a GA sweep's best and mean fitness per generation;
+- :func:`front_figure`: an Optuna sweep's evaluated genomes in the plane of its
+  first two objectives (F against P for one objective), the Pareto front drawn
+  over them;
+- :func:`best_so_far_figure`: a one-objective study's value per trial and the best so far.
 """
 
 from __future__ import annotations
@@ -26,7 +30,8 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
 from wcore.job import Agent, Job, Result
-from wcore.ranking import ranked
+from wcore.ranking import pareto_front, ranked
+from wcore.search import Objective
 from wsweep.tables import split
 
 #: The paper's agents keep one colour everywhere: owner maps, legends, the replay.
@@ -125,7 +130,7 @@ def _axes_names(report: dict[str, Any]) -> str:
 def _heading(report: dict[str, Any]) -> str:
     s = report["sweep"]
     seeds = "/".join(map(str, sorted({row["n"] for row in report["rows"]})))
-    what = "genomes evaluated" if s["kind"] == "ga" else "points"
+    what = "genomes evaluated" if s["kind"] in ("ga", "optuna") else "points"
     return f"sweep {s['id']} '{s['name']}' ({s['kind']}): {len(report['rows'])} {what} × {seeds} seed(s)"
 
 
@@ -224,3 +229,67 @@ def ga_figure(report: dict[str, Any], per: str) -> Figure:
                      f"ownership {'-'.join(report['agents'])} {split(best['ownership'])}   "
                      f"F {best['F']:.3f}   P {best['P']:.3f} ({per})   fitness {best['fitness']:.3f}", fontsize=9)
     return fig
+
+
+def front_figure(report: dict[str, Any], per: str) -> Figure:
+    """Every evaluated genome in the plane of the study's first two objectives (for one objective: F
+    against P), the Pareto front over them as a staircase, its genomes labelled by their first job id."""
+    study = report["study"]
+    searched = ", ".join(study["objectives"])
+    objectives = [Objective.parse(text, "objectives") for text in study["objectives"]]
+    if len(objectives) == 1:
+        objectives = [Objective("F", True), Objective("P", False)]
+        what = f"it searched {searched}; the front of F (high) and P (low) over its genomes"
+    else:
+        what = f"objectives {searched}, the front"
+    y_obj, x_obj = objectives[:2]
+    rows = report["rows"]
+    front = pareto_front(rows, objectives)
+    fig = new_figure(9, 7)
+    ax = fig.subplots()
+    ax.scatter([r[x_obj.measure] for r in rows], [r[y_obj.measure] for r in rows], s=18, color="#888888",
+               label=f"every genome evaluated ({len(rows)})", zorder=1)
+    line = sorted(front, key=lambda r: r[x_obj.measure])
+    ax.step([r[x_obj.measure] for r in line], [r[y_obj.measure] for r in line], where="post", color=FORAGER_COLOUR,
+            alpha=0.6, zorder=2)
+    ax.scatter([r[x_obj.measure] for r in front], [r[y_obj.measure] for r in front], s=40, color=FORAGER_COLOUR,
+               edgecolors="white", linewidths=0.5, label=f"Pareto front ({len(front)})", zorder=3)
+    for r in front:
+        ax.annotate(str(r["job_ids"][0]), (r[x_obj.measure], r[y_obj.measure]), xytext=(4, 4),
+                    textcoords="offset points", fontsize=7, color=FORAGER_COLOUR)
+    names = {"F": f"F: food delivered {per}", "P": f"P: predator encounters {per}", "fitness": _fitness_name(report)}
+    ax.set_xlabel(f"{names[x_obj.measure]} ({'higher' if x_obj.maximize else 'lower'} is better)")
+    ax.set_ylabel(f"{names[y_obj.measure]} ({'higher' if y_obj.maximize else 'lower'} is better)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=9, title="labels: first job id")
+    ax.set_title(f"{_heading(report)}\n{study['sampler']} sampler: {what}")
+    return fig
+
+
+def best_so_far_figure(report: dict[str, Any]) -> Figure:
+    """A one-objective study: each told trial's value, and the best so far, against the trial number."""
+    study = report["study"]
+    curve = study["best_so_far"]
+    (objective,) = study["objectives"]
+    fig = new_figure(9, 6)
+    ax = fig.subplots()
+    values = [(c["trial"], c["value"]) for c in curve if c["value"] is not None]
+    ax.scatter([t for t, _ in values], [v for _, v in values], s=14, color="#888888", label="trial")
+    best = [(c["trial"], c["best"]) for c in curve if c["best"] is not None]
+    ax.step([t for t, _ in best], [b for _, b in best], where="post", color=FORAGER_COLOUR, label="best so far")
+    trials = study["trials"]
+    for last, following in zip(trials, trials[1:]):
+        if last["batch"] != following["batch"]:
+            ax.axvline(last["number"] + 0.5, color="#bbbbbb", linewidth=0.8, zorder=0)
+    ax.set_xlabel(f"trial (asked in batches of {study['batch']}, grey lines between them)")
+    name = _fitness_name(report) if objective.removeprefix("-") == "fitness" else objective.removeprefix("-")
+    ax.set_ylabel(f"{name} ({'lower' if objective.startswith('-') else 'higher'} is better)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title(f"{_heading(report)}\n{study['sampler']} sampler: {objective} per trial and the best so far")
+    return fig
+
+
+def _fitness_name(report: dict[str, Any]) -> str:
+    weights = report["fitness_weights"]
+    return f"fitness = {weights.get('c_f', 1):g}·F − {weights.get('c_p', 1):g}·P"
