@@ -32,10 +32,8 @@ from optuna.trial import TrialState
 from wcore.ga import Genome
 from wcore.search import SearchConfig
 
-# The study's progress is the coordinator's to log; Optuna's own line per trial would only repeat it,
-# and its warnings that an argument is experimental concern the library's API, not the search.
+# The study's progress is the coordinator's to log: Optuna's own line per trial would only repeat it.
 optuna.logging.set_verbosity(optuna.logging.WARNING)
-warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
 
 #: Objective values of a trial, or None for a trial that failed.
 Values = list[float] | None
@@ -57,7 +55,9 @@ def sampler(config: SearchConfig) -> optuna.samplers.BaseSampler:
     if config.sampler == "nsga2":
         return optuna.samplers.NSGAIISampler(seed=seed, population_size=population or 50)
     if config.sampler == "nsga3":
-        return optuna.samplers.NSGAIIISampler(seed=seed, population_size=population or 50)
+        with warnings.catch_warnings():  # "experimental": a note on the library's API, not on the search
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            return optuna.samplers.NSGAIIISampler(seed=seed, population_size=population or 50)
     if config.sampler == "random":
         return optuna.samplers.RandomSampler(seed=seed)
     raise ValueError(f"unknown sampler {config.sampler!r}")
