@@ -1,0 +1,3 @@
+# expect: optuna.batch
+kind: optuna
+optuna: {batch: 0}

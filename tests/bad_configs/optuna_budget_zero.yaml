@@ -1,0 +1,3 @@
+# expect: optuna.budget
+kind: optuna
+optuna: {budget: 0}

@@ -1,0 +1,3 @@
+# expect: optuna.objective
+kind: optuna
+optuna: {objective: fitness, objectives: [F, -P]}

@@ -1,0 +1,3 @@
+# expect: optuna.objectives[1]
+kind: optuna
+optuna: {objectives: [F, -food]}

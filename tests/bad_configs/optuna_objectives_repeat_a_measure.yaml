@@ -1,0 +1,3 @@
+# expect: optuna.objectives
+kind: optuna
+optuna: {objectives: [P, -P]}

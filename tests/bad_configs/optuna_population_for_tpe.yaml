@@ -1,0 +1,3 @@
+# expect: optuna.population
+kind: optuna
+optuna: {sampler: tpe, population: 20}

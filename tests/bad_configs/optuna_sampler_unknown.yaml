@@ -1,0 +1,3 @@
+# expect: optuna.sampler
+kind: optuna
+optuna: {sampler: anneal}

@@ -1,0 +1,3 @@
+# expect: ga
+kind: optuna
+ga: {population: 8}
