@@ -1,15 +1,15 @@
 """GA against Optuna's samplers at the same budget.  (Not a test: prints its figures.)
 
-Runs the GA sweep config through the embedded service (``wsweep run``) and counts
-the distinct genomes it evaluated (E); then runs the study config once per
-sampler and sampler seed with ``budget: E``, through the same service, so every
-search evaluates E genomes the same way (same world, training, replicates and
-job seeds).  For each search it prints its best fitness on the search's seeds,
+Runs the GA sweep config through the embedded service (``wsweep run``) once per
+seed (``ga.seed``), and counts the distinct genomes the first run evaluated (E);
+then runs the study config once per sampler and sampler seed with ``budget: E``,
+through the same service, so every search evaluates about E genomes the same way
+(same world, training, replicates and job seeds).  For each search it prints its best fitness on the search's seeds,
 and the mean fitness of that winner on ten replicates no search saw (how much of
 the win is fitted to the search seeds).
 
     python bench/search.py [--ga configs/paper-ga-100-1.yaml] [--study configs/paper-tpe-100-1.yaml]
-                           [--samplers tpe random cmaes] [--seeds 1 2 3] [--workers 2]
+                           [--samplers tpe random cmaes] [--seeds 1 2 3] [--batch 8] [--no-ga] [--workers 2]
 """
 
 from __future__ import annotations
@@ -58,21 +58,25 @@ def main() -> None:
     parser.add_argument("--ga", default="configs/paper-ga-100-1.yaml", help="the GA sweep config")
     parser.add_argument("--study", default="configs/paper-tpe-100-1.yaml", help="the Optuna sweep config")
     parser.add_argument("--samplers", nargs="+", default=["tpe", "random", "cmaes"])
-    parser.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3], help="sampler seeds")
+    parser.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3], help="GA and sampler seeds")
+    parser.add_argument("--batch", type=int, help="trials asked at once (default: the study config's)")
+    parser.add_argument("--no-ga", action="store_true", help="run the GA once only, for the budget")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = parser.parse_args()
     with open(args.ga, encoding="utf-8") as f:
         text = f.read()
 
-    rows, seconds = run_sweep(args.ga, [], args.workers)
-    budget = len(rows)
-    searches = [("ga", "-", rows, seconds)]
+    searches = []
+    for seed in args.seeds[:1] if args.no_ga else args.seeds:
+        searches.append(("ga", str(seed), *run_sweep(args.ga, [f"ga.seed={seed}"], args.workers)))
+    budget = len(searches[0][2])
+    batch = [] if args.batch is None else [f"optuna.batch={args.batch}"]
     for sampler in args.samplers:
         for seed in args.seeds:
-            overrides = [f"optuna.sampler={sampler}", f"optuna.seed={seed}", f"optuna.budget={budget}"]
+            overrides = [f"optuna.sampler={sampler}", f"optuna.seed={seed}", f"optuna.budget={budget}", *batch]
             searches.append((sampler, str(seed), *run_sweep(args.study, overrides, args.workers)))
 
-    print(f"{budget} distinct genomes per search (the GA's, {args.ga}), each scored on the config's seeds; "
+    print(f"budget {budget} distinct genomes (the first GA's, {args.ga}), each scored on the config's seeds; "
           f"held out: replicates {HELD_OUT.start}..{HELD_OUT.stop - 1}")
     print(f"{'search':<8} {'seed':>4} {'genomes':>7} {'best':>9} {'held out':>9} {'(sd)':>8} {'wall s':>7}  winner")
     ctx = multiprocessing.get_context("spawn")
