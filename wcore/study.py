@@ -78,7 +78,7 @@ def ask(study: optuna.Study, config: SearchConfig, n: int) -> list[Genome]:
 
 def tell(study: optuna.Study, numbers: Sequence[int], values: Sequence[Values]) -> None:
     """Tell a batch its objective values, in trial order."""
-    for number, vals in sorted(zip(numbers, values, strict=True)):
+    for number, vals in sorted(zip(numbers, values, strict=True), key=lambda trial: trial[0]):
         if vals is None:
             study.tell(number, state=TrialState.FAIL)
         else:
