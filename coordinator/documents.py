@@ -35,7 +35,7 @@ def sweep_summary(store: Store, sweep: Any) -> dict[str, Any]:
         summary["generation"] = store.current_generation(sweep["id"])
         summary["generations"] = json.loads(sweep["config"])["ga"]["generations"]
     if sweep["kind"] == "optuna":
-        summary["trials"] = store.trial_count(sweep["id"])
+        summary["trials"], summary["genomes"] = store.trial_count(sweep["id"])
         summary["budget"] = json.loads(sweep["config"])["optuna"]["budget"]
     return summary
 

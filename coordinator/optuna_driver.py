@@ -56,25 +56,25 @@ def advance(store: Store, sweep: Any, config: SweepConfig, now: float) -> bool:
     key = (store.path, sweep["id"])
     if key in _refused:
         return False
-    trials = store.trials(sweep["id"])
-    batch = trials[-1]["batch"]
-    current = [t for t in trials if t["batch"] == batch]
+    current = store.last_batch(sweep["id"])
+    batch = current[0]["batch"]
     points = sorted({t["point"] for t in current})
     if store.open_points(sweep["id"], points):
         return False
     scores = store.point_scores(sweep["id"], points)
     values = {t["number"]: _values(config, scores.get(t["point"])) for t in current}
     try:
+        trials, genomes = store.trial_count(sweep["id"])
         live = _live_study(store, sweep["id"], config, trials)
         study.tell(live, list(values), list(values.values()))
-        n = study.next_batch(config.search, len({t["point"] for t in trials}), len(trials))
-        genomes = study.ask(live, config.search, n)
+        n = study.next_batch(config.search, genomes, trials)
+        asked = study.ask(live, config.search, n)
         with store.transaction():
             store.tell_trials(sweep["id"], values)
             if n == 0:
                 store.finish_sweep(sweep["id"], now)
             else:
-                queued = _insert_batch(store, config, sweep["id"], batch + 1, len(trials), genomes, now)
+                queued = _insert_batch(store, config, sweep["id"], batch + 1, trials, asked, now)
     except study.ReplayError as exc:
         _refused.add(key)
         log.error("sweep %d (%s) is not advanced: its study cannot be rebuilt: %s", sweep["id"], sweep["name"], exc)
@@ -84,17 +84,18 @@ def advance(store: Store, sweep: Any, config: SweepConfig, now: float) -> bool:
         raise
     if n == 0:
         del _studies[key]
-        log.info("Optuna sweep %d finished after %d trials", sweep["id"], len(trials))
+        log.info("Optuna sweep %d finished: %d trials, %d genomes", sweep["id"], trials, genomes)
         return False
     log.info("Optuna sweep %d: batch %d asked, %d new genomes", sweep["id"], batch + 1, queued)
     return queued > 0
 
 
-def _live_study(store: Store, sweep_id: int, config: SweepConfig, trials: list[Any]) -> optuna.Study:
-    """The sweep's study with every stored trial asked and every told one told: kept, or replayed."""
+def _live_study(store: Store, sweep_id: int, config: SweepConfig, n_trials: int) -> optuna.Study:
+    """The sweep's study with its ``n_trials`` stored trials asked and the told ones told: kept, or replayed."""
     key = (store.path, sweep_id)
     live = _studies.get(key)
-    if live is None or len(live.trials) != len(trials):
+    if live is None or len(live.trials) != n_trials:
+        trials = store.trials(sweep_id)
         told = [t for t in trials if t["told"]]
         batches = [[(json.loads(t["genome"]), _stored_values(t)) for t in group]
                    for _, group in groupby(told, key=lambda t: t["batch"])]

@@ -570,8 +570,17 @@ class Store:
             " ORDER BY number", (sweep_id,)
         ).fetchall()
 
-    def trial_count(self, sweep_id: int) -> int:
-        return self.db.execute("SELECT COUNT(*) FROM trials WHERE sweep_id = ?", (sweep_id,)).fetchone()[0]
+    def last_batch(self, sweep_id: int) -> list[sqlite3.Row]:
+        """The trials of a sweep's latest batch, in the order asked (the columns of :meth:`trials`)."""
+        return self.db.execute(
+            "SELECT number, batch, genome, point, told, objective_values FROM trials WHERE sweep_id = ?"
+            " AND batch = (SELECT MAX(batch) FROM trials WHERE sweep_id = ?) ORDER BY number", (sweep_id, sweep_id)
+        ).fetchall()
+
+    def trial_count(self, sweep_id: int) -> tuple[int, int]:
+        """How many trials a sweep's study has asked, and how many distinct genomes (points) they hold."""
+        return tuple(self.db.execute("SELECT COUNT(*), COUNT(DISTINCT point) FROM trials WHERE sweep_id = ?",
+                                     (sweep_id,)).fetchone())
 
     def point_scores(self, sweep_id: int, points: list[int]) -> dict[int, list[tuple[float, float, float]]]:
         """The stored ``(F, P, fitness)`` of each replicate of these points, in replicate order."""
