@@ -11,7 +11,8 @@ the same values without new jobs.
 The study itself is not stored: Optuna's samplers keep state no storage
 holds.  A coordinator keeps each running study in memory and, when it starts
 (or a transaction failed), rebuilds it by :func:`wcore.study.replay` from the
-stored trials, which also checks that it proposes the stored genomes.
+stored trials, which also checks that it proposes the stored genomes: a
+study that would go on differently fails instead.
 """
 
 from __future__ import annotations
@@ -33,8 +34,6 @@ log = logging.getLogger("wsweep.coordinator")
 
 #: The live study of each running sweep, by (store file, sweep id).
 _studies: dict[tuple[str, int], optuna.Study] = {}
-#: Sweeps whose stored trials a replayed study does not reproduce: logged once, never advanced.
-_refused: set[tuple[str, int]] = set()
 
 
 def start(store: Store, config: SweepConfig, source: str, now: float) -> int:
@@ -51,11 +50,10 @@ def start(store: Store, config: SweepConfig, source: str, now: float) -> int:
 def advance(store: Store, sweep: Any, config: SweepConfig, now: float) -> bool:
     """Tell the current batch once all its jobs ended, and ask the next (or finish the sweep).
 
-    Returns True when new jobs were queued.
+    Returns True when new jobs were queued.  Raises :class:`wcore.study.ReplayError` if the stored
+    trials cannot be replayed (a store from another Optuna version), which fails the sweep.
     """
     key = (store.path, sweep["id"])
-    if key in _refused:
-        return False
     current = store.last_batch(sweep["id"])
     batch = current[0]["batch"]
     points = sorted({t["point"] for t in current})
@@ -75,10 +73,6 @@ def advance(store: Store, sweep: Any, config: SweepConfig, now: float) -> bool:
                 store.finish_sweep(sweep["id"], now)
             else:
                 queued = _insert_batch(store, config, sweep["id"], batch + 1, trials, asked, now)
-    except study.ReplayError as exc:
-        _refused.add(key)
-        log.error("sweep %d (%s) is not advanced: its study cannot be rebuilt: %s", sweep["id"], sweep["name"], exc)
-        return False
     except BaseException:
         _studies.pop(key, None)  # the live study is ahead of the store: rebuild it from the store next time
         raise

@@ -33,10 +33,9 @@ from wcore.config import JOB_KEYS, apply_overrides, job_from_config, load_yaml, 
 from wcore.job import MAX_SEED, Job
 from wcore.validate import JobError, as_mapping, check_int
 
-#: Each kind of sweep and the section that says what it varies.
-SECTIONS = {"grid": "grid", "ga": "ga", "optuna": "optuna"}
-KINDS = tuple(SECTIONS)
-SWEEP_KEYS = {"name", "kind", "seed", "replicates", "retries", *SECTIONS.values()}
+#: The kinds of sweep; the section saying what a sweep of a kind varies has the kind's name.
+KINDS = ("grid", "ga", "optuna")
+SWEEP_KEYS = {"name", "kind", "seed", "replicates", "retries", *KINDS}
 #: The largest sweep accepted: points x replicates (or population x generations x replicates).
 MAX_JOBS = 1_000_000
 #: Paths a grid may vary: a reward parameter or a field of world, training or fitness.
@@ -138,9 +137,9 @@ def parse_sweep(data: Any, default_name: str = "sweep") -> SweepConfig:
     base = {key: value for key, value in d.items() if key in JOB_KEYS and key != "seed"}
     job_from_config(base)  # the base must itself be a valid job
     config = SweepConfig(name=name, kind=kind, seed=seed, replicates=replicates, retries=retries, base=base)
-    for other, section in SECTIONS.items():
-        if other != kind and section in d:
-            raise JobError(section, f"is only for kind: {other}")
+    for other in KINDS:
+        if other != kind and other in d:
+            raise JobError(other, f"is only for kind: {other}")
     if kind == "grid":
         config = replace(config, grid=_parse_grid(d.get("grid"), base, replicates))
     elif kind == "ga":
@@ -154,7 +153,7 @@ def parse_sweep(data: Any, default_name: str = "sweep") -> SweepConfig:
         config = replace(config, search=SearchConfig.from_dict(d.get("optuna", {}), "optuna"))
         _check_genes(config, config.search.genes, "optuna")
     if config.n_jobs > MAX_JOBS:
-        raise JobError(SECTIONS[kind], f"asks for {config.n_jobs} jobs; at most {MAX_JOBS}")
+        raise JobError(kind, f"asks for {config.n_jobs} jobs; at most {MAX_JOBS}")
     return config
 
 
@@ -200,7 +199,29 @@ def _parse_grid(grid: Any, base: dict[str, Any], replicates: int) -> tuple[tuple
                 probe.job({path: value}, 0)
             except JobError as exc:
                 raise JobError(f"grid.{path}[{k}]", str(exc)) from None
+    _check_combinations(probe, axes)
     return tuple(axes)
+
+
+def _check_combinations(probe: SweepConfig, axes: list[tuple[str, tuple[Any, ...]]]) -> None:
+    """Every point of the grid can be built, or the first that cannot is named.
+
+    Each value was checked alone; values constrain each other only within a
+    section (``world.food`` against ``world.size``, say), so the points to
+    build are the combinations of each section's axes, not the whole grid.
+    """
+    for section in ("world", "training", "fitness"):
+        own = [(path, values) for path, values in axes if path.startswith(f"{section}.")]
+        if len(own) < 2:
+            continue
+        paths = [path for path, _ in own]
+        for combination in itertools.product(*(values for _, values in own)):
+            point = dict(zip(paths, combination))
+            try:
+                probe.job(point, 0)
+            except JobError as exc:
+                raise JobError("grid", f"the point {point_name(point)} ({', '.join(paths)}) cannot be built: "
+                               f"{exc}") from None
 
 
 def _unused(name: str, used: set[str]) -> str:
