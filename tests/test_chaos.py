@@ -61,6 +61,14 @@ def test_ga_with_workers_and_the_coordinator_killed_evolves_the_same_generations
     assert report.results == report.jobs and not report.duplicated
 
 
+def test_a_study_with_workers_and_the_coordinator_killed_asks_and_is_told_the_same_trials(tmp_path):
+    report = run(chaos.OPTUNA, tmp_path, workers=2, kills=2, coordinator_kills=1, seed=4)
+    assert report.ok, report.text()
+    assert report.trials_equal
+    assert report.worker_kills == 2 and report.coordinator_kills == 1
+    assert report.results == report.jobs == 12 and not report.duplicated
+
+
 def test_a_job_that_always_raises_is_retried_then_failed_visibly_and_the_rest_completes(cluster):
     cluster.start_coordinator()
     sweep_id = cluster.submit(tiny_grid(retries=2))

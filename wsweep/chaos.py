@@ -3,7 +3,8 @@
 Not a benchmark of speed: a check of SPEC 5's promises under faults.  It
 
 1. computes the undisturbed answer in this process: every job of the sweep by
-   ``wcore.train.run_job`` (a GA: the serial reference loop ``wcore.ga.evolve``);
+   ``wcore.train.run_job`` (a GA: the serial reference loop ``wcore.ga.evolve``;
+   an Optuna study: ``wcore.study.optimize``);
 2. starts a coordinator (``--lease-seconds``, default 3) and ``--workers``
    worker processes on 127.0.0.1 (multicast scouting off, a free port), and
    submits the sweep;
@@ -15,8 +16,9 @@ Not a benchmark of speed: a check of SPEC 5's promises under faults.  It
    results stream in, and a random worker among those holding a lease, so it
    dies mid-job;
 4. checks the store: exactly one result per job, each equal to the undisturbed
-   one (``Result.science()``, bit for bit), nothing failed, and for a GA the same
-   generations (genomes and fitnesses) and the same winner.
+   one (``Result.science()``, bit for bit), nothing failed, for a GA the same
+   generations (genomes and fitnesses) and the same winner, and for a study the
+   same trials (genomes and objective values, in order).
 
 Its :class:`Report` tells the kills done, what was lost or duplicated (the goal:
 nothing) and the messages the coordinator ignored (late or duplicate outcomes).
@@ -45,6 +47,7 @@ from coordinator.lifecycle import AttemptState, JobState, SweepState
 from coordinator.store import Store, StoreError
 from wcore import codec, ga
 from wcore.job import Result
+from wcore.search import objective_values
 from wcore.sweep import parse_sweep_text
 from wcore.train import run_job
 from wsweep.cluster import LocalCluster
@@ -78,7 +81,20 @@ GA = {
     "ga": {"population": 6, "generations": 3, "genes": {"r1": [0, 2], "r3": [0, 2], "r5": [0, 2]}, "seed": 1},
 }
 
-BUILTIN = {"grid": GRID, "ga": GA}
+OPTUNA = {
+    "name": "chaos-optuna",
+    "kind": "optuna",
+    "seed": 5,
+    "retries": RETRIES,
+    "world": {"size": 8, "food": 3, "food_regrows": False, "run_steps": 200},
+    "training": {"q_steps": 1_500_000, "w_steps": 500_000, "test_runs": 2},
+    "fitness": {"c_f": 10, "c_p": 1},
+    "rewards": {"r1": 0, "r2": 0, "r3": 0, "r4": 0, "r5": 0, "r6": 0},
+    "optuna": {"sampler": "tpe", "budget": 12, "batch": 4, "genes": {"r1": [0, 2], "r3": [0, 2], "r5": [0, 2]},
+               "seed": 1},
+}
+
+BUILTIN = {"grid": GRID, "ga": GA, "optuna": OPTUNA}
 
 
 # -- the undisturbed answer --------------------------------------------------------
@@ -91,10 +107,11 @@ def spec_key(spec: dict[str, Any]) -> str:
 
 @dataclass
 class Reference:
-    """What an undisturbed run stores: each job's science, and a GA's generations."""
+    """What an undisturbed run stores: each job's science, a GA's generations, a study's trials."""
 
     science: dict[str, dict[str, Any]]  # spec_key -> Result.science()
     generations: list[tuple[list[list[float]], list[float]]] | None = None
+    trials: list[tuple[list[float], list[float] | None]] | None = None  # (genome, objective values)
 
     @property
     def jobs(self) -> int:
@@ -106,26 +123,33 @@ def reference(config_dict: dict[str, Any]) -> Reference:
     config = parse_sweep_text(json.dumps(config_dict), "chaos.yaml", [])
     science: dict[str, dict[str, Any]] = {}
 
-    def evaluate(params: dict[str, Any]) -> float:
-        values = []
+    def evaluate(params: dict[str, Any]) -> dict[str, float]:
+        """The point's mean F, P and fitness over its replicates."""
+        results = []
         for k in range(config.replicates):
             job = config.job(params, k)
-            result = run_job(job)
-            science[spec_key(job.to_dict())] = result.science()
-            values.append(result.fitness)
-        return statistics.fmean(values)
+            results.append(run_job(job))
+            science[spec_key(job.to_dict())] = results[-1].science()
+        return {m: statistics.fmean(getattr(r, m) for r in results) for m in ("F", "P", "fitness")}
 
     if config.kind == "grid":
         for params in config.grid_points():
             evaluate(params)
         return Reference(science)
 
-    def evaluate_genomes(genomes: list[ga.Genome]) -> list[float]:
-        return [evaluate({f"rewards.{k}": v for k, v in ga.genome_rewards(config.ga.genes, g).items()})
-                for g in genomes]
+    genes = config.ga.genes if config.kind == "ga" else config.search.genes
 
-    history = ga.evolve(config.ga, None, evaluate_genomes)
-    return Reference(science, [([list(x) for x in pop], list(fit)) for pop, fit in history])
+    def scores(genomes: list[ga.Genome]) -> list[dict[str, float]]:
+        return [evaluate({f"rewards.{k}": v for k, v in ga.genome_rewards(genes, g).items()}) for g in genomes]
+
+    if config.kind == "ga":
+        history = ga.evolve(config.ga, None, lambda genomes: [s["fitness"] for s in scores(genomes)])
+        return Reference(science, [([list(x) for x in pop], list(fit)) for pop, fit in history])
+    from wcore import study  # imports Optuna: only for a study
+
+    trials = study.optimize(config.search, lambda genomes: [objective_values(config.search.objectives, s)
+                                                            for s in scores(genomes)]).trials
+    return Reference(science, trials=[([t.params[g.name] for g in genes], t.values) for t in trials])
 
 
 # -- the processes ------------------------------------------------------------------
@@ -180,6 +204,7 @@ class Report:
     unexpected: list[int] = field(default_factory=list)  # jobs the undisturbed run does not have
     generations_equal: bool | None = None
     winner_equal: bool | None = None
+    trials_equal: bool | None = None
     counters: dict[str, int] = field(default_factory=dict)
     attempts: dict[str, int] = field(default_factory=dict)  # attempts by outcome
     workdir: str = ""
@@ -192,7 +217,7 @@ class Report:
     def ok(self) -> bool:
         return (self.finished and not self.missing and not self.failed and not self.duplicated
                 and not self.mismatched and not self.unexpected and self.generations_equal is not False
-                and self.winner_equal is not False)
+                and self.winner_equal is not False and self.trials_equal is not False)
 
     def to_dict(self) -> dict[str, Any]:
         return {**dataclasses.asdict(self), "lost": self.lost, "ok": self.ok}
@@ -211,6 +236,8 @@ class Report:
         if self.generations_equal is not None:
             lines.append(f"  GA: generations {'identical' if self.generations_equal else 'DIFFERENT'}, "
                          f"winner {'identical' if self.winner_equal else 'DIFFERENT'}")
+        if self.trials_equal is not None:
+            lines.append(f"  study: trials {'identical' if self.trials_equal else 'DIFFERENT'}")
         ignored = ", ".join(f"{k} {v}" for k, v in sorted(self.counters.items())) or "none"
         lines.append(f"  ignored by the coordinator: {ignored}")
         lines.append("  attempts: " + ", ".join(f"{k} {v}" for k, v in sorted(self.attempts.items())))
@@ -362,6 +389,10 @@ def check(path: str, sweep_id: int, ref: Reference, report: Report) -> None:
                            for g in store.generations(sweep_id)]
             report.generations_equal = generations == ref.generations
             report.winner_equal = _winner(generations) == _winner(ref.generations)
+        if ref.trials is not None:
+            trials = [(json.loads(t["genome"]), json.loads(t["objective_values"] or "null"))
+                      for t in store.trials(sweep_id)]
+            report.trials_equal = trials == ref.trials
         report.counters = store.counters()
         report.attempts = {}
         for a in attempts:
