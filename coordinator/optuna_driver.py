@@ -8,8 +8,8 @@ the last batch it stored.  Every replicate ``k`` of every genome runs with
 ``job_seed(seed, k)``, so a genome asked again reuses its point and is told
 the same values without new jobs.
 
-The study itself is not stored: Optuna's samplers keep state no storage
-holds.  A coordinator keeps each running study in memory and, when it starts
+The study itself is not stored: its sampler's random generator lives only in
+the process.  A coordinator keeps each running study in memory and, when it starts
 (or a transaction failed), rebuilds it by :func:`wcore.study.replay` from the
 stored trials, which also checks that it proposes the stored genomes: a
 study that would go on differently fails instead.

@@ -9,9 +9,8 @@ on how many workers evaluate the batch, in what order they finish, or whether
 some of them fail and are retried.  A trial whose genome has no result (every
 job failed) is told as failed, and samplers leave it out.
 
-Optuna's samplers keep state between calls (a seeded random generator, the
-CMA-ES distribution, NSGA-II's generations), which no storage keeps.  So a
-study is rebuilt by :func:`replay`: a fresh study with a freshly seeded sampler
+Optuna's samplers draw from a random generator seeded once, in the process,
+which no Optuna storage keeps.  So a study is rebuilt by :func:`replay`: a fresh study with a freshly seeded sampler
 is asked and told exactly what the original was, batch by batch; it then
 proposes exactly what the original would have, and each replayed genome is
 checked against the stored one.
