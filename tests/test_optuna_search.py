@@ -50,6 +50,7 @@ def test_defaults_and_a_round_trip_through_the_sweep_config():
 @pytest.mark.parametrize(("section", "field", "shown"), [
     ({"sampler": "anneal"}, "optuna.sampler", "'anneal'"),
     ({"sampler": "qmc"}, "optuna.sampler", "scipy"),
+    ({"sampler": ["tpe"]}, "optuna.sampler", "['tpe']"),
     ({"sampler": "gp"}, "optuna.sampler", "PyTorch"),
     ({"sampler": "cmaes", "objectives": ["F", "-P"]}, "optuna.sampler", "one objective"),
     ({"objective": "food"}, "optuna.objective", "'food'"),
@@ -70,6 +71,14 @@ def test_bad_sections_are_refused_naming_the_field_and_the_value(section, field,
     with pytest.raises(JobError) as err:
         search(**section)
     assert err.value.path == field and shown in str(err.value), str(err.value)
+
+
+@pytest.mark.parametrize("section", [{"sampler": "z" * 1_000_000}, {"objective": "-" * 1_000_000},
+                                     {"objectives": ["F", ["P"] * 100_000]}, {"objectives": ["F", "F" * 500_000]}])
+def test_an_error_quotes_a_huge_value_cut_short(section):
+    with pytest.raises(JobError) as err:
+        search(**section)
+    assert len(str(err.value)) < 400, str(err.value)[:500]
 
 
 def test_the_sections_of_other_kinds_are_refused():

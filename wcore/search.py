@@ -64,7 +64,7 @@ class Objective:
     def parse(cls, text: Any, path: str) -> Objective:
         if not isinstance(text, str) or text.removeprefix("-") not in MEASURES:
             raise JobError(path, f"must be one of {', '.join(MEASURES)}, each optionally with a leading '-' "
-                                 f"(minimise), got {text!r}")
+                                 f"(minimise), got {text!r:.80}")
         return cls(text.removeprefix("-"), not text.startswith("-"))
 
     def __str__(self) -> str:
@@ -112,11 +112,11 @@ class SearchConfig:
             raise JobError(f"{path}.objective", "give objective (one) or objectives (a list), not both")
         genes = genes_from_dict(d["genes"], f"{path}.genes") if "genes" in d else PAPER_GENES
         sampler = d.get("sampler", "tpe")
-        if sampler in NOT_INSTALLED:
+        if isinstance(sampler, str) and sampler in NOT_INSTALLED:
             raise JobError(f"{path}.sampler", f"{sampler!r} {NOT_INSTALLED[sampler]}, which wsweep does not "
                                               f"install (known: {', '.join(SAMPLERS)})")
         if sampler not in SAMPLERS:
-            raise JobError(f"{path}.sampler", f"unknown sampler {sampler!r} (known: {', '.join(SAMPLERS)})")
+            raise JobError(f"{path}.sampler", f"unknown sampler {sampler!r:.80} (known: {', '.join(SAMPLERS)})")
         budget = d.get("budget", 100)
         check_int(f"{path}.budget", budget, 1, 10**6)
         objectives = _objectives(d, path)
@@ -148,7 +148,7 @@ def _objectives(d: dict[str, Any], path: str) -> tuple[Objective, ...]:
     objectives = tuple(Objective.parse(text, f"{path}.objectives[{k}]") for k, text in enumerate(texts))
     measures = [o.measure for o in objectives]
     if len(set(measures)) != len(measures):
-        raise JobError(f"{path}.objectives", f"names a measure twice: {texts!r}")
+        raise JobError(f"{path}.objectives", f"names a measure twice: {texts!r:.80}")
     return objectives
 
 
