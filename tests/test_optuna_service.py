@@ -84,7 +84,7 @@ def test_a_pareto_study_is_the_same_with_one_worker_and_with_two_and_equals_the_
     for row in front:  # no evaluated genome beats a front genome at both F and P
         assert not any(r["F"] >= row["F"] and r["P"] <= row["P"] and (r["F"], r["P"]) != (row["F"], row["P"])
                        for r in report["rows"])
-    assert f"Pareto set ({len(front)} genomes" in text
+    assert f"Pareto set ({len(front)} genome" in text
     assert plots.split() == [str(tmp_path / "plots" / "sweep-1-front.png")]
 
 

@@ -132,7 +132,8 @@ def format_study(report: dict[str, Any], top: int) -> str:
         if curve:
             parts += ["", "Best so far:", _render(["batch", "trials", "best"], curve)]
     elif study["front"]:
-        parts += ["", f"Pareto set ({len(study['front'])} genomes no other beats in every objective), "
+        n = len(study["front"])
+        parts += ["", f"Pareto set ({n} {'genome' if n == 1 else 'genomes'} no other beats in every objective), "
                       f"top {top} by {study['objectives'][0]}:", result_rows_table(report, study["front"][:top])]
     return "\n".join(parts)
 
