@@ -3,8 +3,10 @@
 Not a test.  Prints the machine, the default job's time on the kernel, the
 reference beside it (on a shorter job: it runs at tens of thousands of steps per
 second), the compile time (first call in a fresh process with an empty numba
-cache, then with the cache filled) and where the time goes (steps/s per phase,
-and with the world emptied of food and predators).
+cache, then with the cache filled), where the time goes (steps/s per phase,
+and with the world emptied of food and predators), and the default job under
+every action-selection method (METHODS.md) against W-learning's, with the
+phases of the slowest.
 
     python bench/bench_kernel.py [--repeat 5]
 """
@@ -12,6 +14,7 @@ and with the world emptied of food and predators).
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import subprocess
@@ -23,13 +26,14 @@ import numpy as np
 
 from wcore import kernel
 from wcore.config import job_from_config
-from wcore.rng import initial_state
+from wcore.job import METHODS
 from wcore.train import run_job
 
 FIRST_CALL = """
 import time
 t = time.perf_counter()
 from wcore.config import job_from_config
+from wcore.job import METHODS
 from wcore.train import run_job
 job = job_from_config({"training": {"q_steps": 1, "w_steps": 1, "test_steps": 1}})
 run_job(job)
@@ -67,16 +71,11 @@ def compile_times() -> tuple[float, float]:
 
 def phase_rates(job, repeat: int) -> dict[str, float]:
     """Kernel steps/s of each phase alone (from fresh tables), on the given job's world."""
-    world, agents = kernel.world_tables(job), kernel.agent_tables(job)
-    n_w = sum(a.n_states for a in job.agents)
     t = job.training
     rates = {}
     for name, (q, w, test) in {"Q phase": (t.q_steps, 0, 0), "W phase": (0, t.w_steps, 0),
                                "test": (0, 0, job.test_steps)}.items():  # fmt: skip
-        def one(q=q, w=w, test=test):
-            kernel._run_job(initial_state(job.seed), world, agents, t.gamma, q, w, test,
-                            np.empty(n_w), np.zeros(9 * n_w), np.zeros(2000, dtype=np.int64))  # fmt: skip
-        rates[name] = (q + w + test) / best_of(repeat, one)
+        rates[name] = (q + w + test) / best_of(repeat, lambda q=q, w=w, test=test: kernel.run_loop(job, q, w, test))
     return rates
 
 
@@ -108,13 +107,27 @@ def main() -> None:
     for label, world in (("default world", {}), ("no food, no predators", {"food": 0, "predators": 0})):
         rates = phase_rates(job_from_config({"world": world}), args.repeat)
         print(f"  {label:22s}" + "  ".join(f"{k} {v / 1e6:5.2f} M/s ({1e9 / v:4.0f} ns)" for k, v in rates.items()))
-    world, agents = kernel.world_tables(job), kernel.agent_tables(job)
     t = job.training
-    loop = best_of(args.repeat, lambda: kernel._run_job(
-        initial_state(job.seed), world, agents, t.gamma, t.q_steps, t.w_steps, job.test_steps,
-        np.empty(40), np.zeros(360), np.zeros(2000, dtype=np.int64)))  # fmt: skip
+    loop = best_of(args.repeat, lambda: kernel.run_loop(job, t.q_steps, t.w_steps, job.test_steps))
     around = (seconds - loop) * 1e3
     print(f"  default job: compiled loop {loop * 1e3:.1f} ms, around it (tables, result) {around:.1f} ms")
+
+    print("the default job under each method (kernel; best of the repeats, taken in turns; ratio to w-learning):")
+    jobs = {method: job_from_config({"training": {"method": method}}) for method in METHODS}
+    times = {method: math.inf for method in METHODS}
+    for _ in range(1 + args.repeat):  # in turns, so that a noisy neighbour slows every method alike
+        for method, job in jobs.items():
+            times[method] = min(times[method], best_of(1, lambda job=job: run_job(job)))
+    for method, seconds in times.items():
+        print(f"  {method:24s} {seconds * 1e3:6.1f} ms  {seconds / times['w-learning']:4.2f}x")
+    slowest = max(times, key=times.get)
+    job = job_from_config({"training": {"method": slowest}})
+    rates = phase_rates(job, args.repeat)
+    t = job.training
+    loop = best_of(args.repeat, lambda: kernel.run_loop(job, t.q_steps, t.w_steps, job.test_steps))
+    around = (times[slowest] - loop) * 1e3
+    print(f"  slowest, {slowest}: " + "  ".join(f"{k} {1e9 / v:4.0f} ns/step" for k, v in rates.items())
+          + f"; compiled loop {loop * 1e3:.1f} ms, around it (tables, owners, result) {around:.1f} ms")
 
 
 if __name__ == "__main__":

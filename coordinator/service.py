@@ -80,7 +80,7 @@ class Coordinator:
         self.inbox: queue.Queue = queue.Queue()  # (key, query or sample, arrival time)
         self.workers: set[str] = set()
         self.configs: dict[int, SweepConfig] = {}
-        self.shape_jobs: dict[int, tuple[Job, str | None]] = {}  # per sweep: see _job_of
+        self.shape_jobs: dict[tuple[int, str], tuple[Job, str | None]] = {}  # per sweep and method: see _job_of
         self.lock: CoordinatorLock | None = None
         self._grace_until: float | None = None  # until then, leases of workers not seen yet are kept
         self.stopping = threading.Event()
@@ -336,19 +336,20 @@ class Coordinator:
         return outcome, reason
 
     def _job_of(self, job_id: int) -> tuple[Job | None, str | None]:
-        """A job of the sweep of job ``job_id`` — what its result must fit — and the sweep's code
-        version; (None, None) if there is no such job.
+        """A job of the sweep and method of job ``job_id`` — what its result must fit — and the
+        sweep's code version; (None, None) if there is no such job.
 
         The jobs of a sweep differ in rewards, world, training or seed, never in
-        their agents' senses, so one parsed job per sweep serves every result.
+        their agents' senses, so one parsed job per sweep and action-selection
+        method (which sets the result's own tables and whether a state may be a
+        compromise) serves every result.
         """
-        sweep_id = self.store.job_sweep(job_id)
-        if sweep_id is None:
+        key = self.store.job_sweep_and_method(job_id)
+        if key is None:
             return None, None
-        if sweep_id not in self.shape_jobs:
-            self.shape_jobs[sweep_id] = (Job.from_dict(self.store.job_spec(job_id)),
-                                         self.store.sweep_code_version(sweep_id))
-        return self.shape_jobs[sweep_id]
+        if key not in self.shape_jobs:
+            self.shape_jobs[key] = (Job.from_dict(self.store.job_spec(job_id)), self.store.sweep_code_version(key[0]))
+        return self.shape_jobs[key]
 
     # -- user messages ------------------------------------------------------------
 

@@ -551,10 +551,12 @@ class Store:
             (sweep_id,),
         ).fetchall()
 
-    def job_sweep(self, job_id: int) -> int | None:
-        """The sweep a job belongs to, or None if there is no such job."""
-        row = self.db.execute("SELECT sweep_id FROM jobs WHERE id = ?", (job_id,)).fetchone()
-        return None if row is None else row[0]
+    def job_sweep_and_method(self, job_id: int) -> tuple[int, str] | None:
+        """The sweep a job belongs to and its action-selection method, or None if there is no such job."""
+        row = self.db.execute(
+            "SELECT sweep_id, json_extract(spec, '$.training.method') FROM jobs WHERE id = ?", (job_id,)
+        ).fetchone()
+        return None if row is None else (row[0], row[1])
 
     def job_spec(self, job_id: int) -> dict[str, Any]:
         """A job's spec (the wcore Job as plain data)."""
