@@ -39,6 +39,7 @@ import threading
 import time
 import traceback
 from collections.abc import Callable
+from types import ModuleType
 from typing import Any
 
 import zenoh
@@ -261,15 +262,15 @@ class Coordinator:
         return lapsed
 
     def _advance_sweeps(self) -> None:
-        """Let each running sweep queue what comes next (a grid's next chunk, a GA's next generation).
+        """Let each running sweep queue what comes next (a grid's next chunk, a GA's next generation,
+        a study's next batch).
 
         A sweep whose config or driver raises is failed with the error; the others carry on.
         """
         for sweep in self.store.running_sweeps():
             try:
                 config = self._config(sweep)
-                driver = ga_driver if sweep["kind"] == "ga" else grid_driver
-                if driver.advance(self.store, sweep, config, self.clock()):
+                if driver(sweep["kind"]).advance(self.store, sweep, config, self.clock()):
                     self._wake()
             except StoreError:
                 raise  # the store, not the sweep: tried again at the next tick
@@ -415,8 +416,16 @@ class Coordinator:
 
 def submit_sweep(store: Store, config: SweepConfig, source: str, now: float) -> int:
     """Store a validated sweep and its first jobs; returns its id."""
-    driver = ga_driver if config.kind == "ga" else grid_driver
-    return driver.start(store, config, source, now)
+    return driver(config.kind).start(store, config, source, now)
+
+
+def driver(kind: str) -> ModuleType:
+    """The module that runs sweeps of a kind (``start`` and ``advance``)."""
+    if kind == "optuna":
+        from coordinator import optuna_driver  # imports Optuna: only once a study runs
+
+        return optuna_driver
+    return ga_driver if kind == "ga" else grid_driver
 
 
 def _named_outcome(raw: Any) -> p.Outcome | None:
