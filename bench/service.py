@@ -4,13 +4,21 @@
                 lease to the last stored result against (sum of job times) / N.
 ``throughput``  a grid of tiny jobs (a few hundred steps each) through coordinator,
                 workers and store: jobs per second, end to end.
-``memory``      the coordinator's resident memory before and after a 100 000-job grid
-                is submitted, and while it is being leased.
+``memory``      the coordinator's resident memory idle, before and after a 1 000 000-job
+                grid is submitted, and while it is being leased.
+``startup``     ``wsweep run`` on the paper grid (one seed a point, N workers) against a bare
+                ``multiprocessing.Pool(N).map(run_job, jobs)`` over the same jobs, both timed
+                as whole processes (numba cache warm); and the shipped 3-seed grid with one
+                worker against two.
+
+``throughput`` also reports the coordinator's CPU time per result stored (its process
+CPU seconds over the sweep / results), the cost that bounds how many workers one
+coordinator can feed.
 
 Every part runs a real coordinator process and real worker processes over Zenoh
 on 127.0.0.1 (scouting off), as the tests do.
 
-    python bench/service.py [efficiency|throughput|memory|all] [--workers 2]
+    python bench/service.py [efficiency|throughput|memory|startup|all] [--workers 2]
 """
 
 from __future__ import annotations
@@ -19,6 +27,8 @@ import argparse
 import json
 import os
 import platform
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -81,13 +91,22 @@ def throughput(workers: int, points: int = 4000) -> None:
         values = [round(0.1 + 0.9 * k / (points - 1), 9) for k in range(points)]
         config = tiny_grid(training={"q_steps": 100, "w_steps": 100, "test_steps": 100},
                            grid={"rewards.r1": values})
+        cpu_before = cpu_seconds(cluster.coordinator.pid)
         sweep_id = cluster.submit(config)
         cluster.wait_done(sweep_id, timeout=600)
+        cpu = cpu_seconds(cluster.coordinator.pid) - cpu_before
         wall, job_seconds, n = span(cluster.db, sweep_id)
         print(f"throughput: {n} jobs of 300 steps, {workers} workers: {wall:.2f} s -> {n / wall:.0f} jobs/s "
-              f"(compute alone: {1000 * job_seconds / n:.2f} ms a job)")
+              f"(compute alone: {1000 * job_seconds / n:.2f} ms a job); coordinator CPU {cpu:.2f} s = "
+              f"{1e6 * cpu / n:.0f} us per result stored")
 
     with_cluster(workers, run)
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds a process has used so far."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def rss_kib(pid: int) -> int:
@@ -103,12 +122,13 @@ def memory(workers: int) -> None:
         before = rss_kib(pid)
         axis = [round(0.001 * k, 6) for k in range(1, 101)]
         config = tiny_grid(training={"q_steps": 100, "w_steps": 100, "test_steps": 100},
-                           grid={"rewards.r1": axis, "rewards.r3": axis, "rewards.r5": axis[:10]})
+                           grid={"rewards.r1": axis, "rewards.r3": axis, "rewards.r5": axis})
         started = time.monotonic()
         sweep_id = cluster.submit(config)
+        elapsed = time.monotonic() - started
         submitted = rss_kib(pid)
-        print(f"memory: coordinator RSS {before / 1024:.0f} MiB before; a {100 * 100 * 10}-job grid stored in "
-              f"{time.monotonic() - started:.1f} s; RSS {submitted / 1024:.0f} MiB after")
+        print(f"memory: idle coordinator RSS {before / 1024:.0f} MiB; a {100 ** 3}-job grid stored in "
+              f"{elapsed:.1f} s; RSS {submitted / 1024:.0f} MiB after")
         samples = []
         for _ in range(8):
             time.sleep(5)
@@ -119,13 +139,48 @@ def memory(workers: int) -> None:
     with_cluster(workers, run)
 
 
+def timed(*argv: str) -> float:
+    """Wall seconds of a whole process."""
+    started = time.perf_counter()
+    subprocess.run([sys.executable, *argv], check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - started
+
+
+POOL = """
+import sys, multiprocessing, yaml
+from wcore.sweep import parse_sweep
+from wcore.train import run_job
+config = parse_sweep(yaml.safe_load(open(sys.argv[1])) | {"replicates": int(sys.argv[2])})
+jobs = [config.job(params, k) for params in config.grid_points() for k in range(config.replicates)]
+with multiprocessing.get_context("spawn").Pool(int(sys.argv[3])) as pool:
+    pool.map(run_job, jobs, chunksize=1)
+"""
+
+
+def startup(workers: int) -> None:
+    paper = "configs/paper-systematic.yaml"
+    with tempfile.TemporaryDirectory() as tmp:
+        timed("-m", "wsweep", "run", paper, "--set", "replicates=1", "--workers", str(workers),
+              "--db", f"{tmp}/warm.db")  # fills the numba cache
+        pool = min(timed("-c", POOL, paper, "1", str(workers)) for _ in range(3))
+        runs = [timed("-m", "wsweep", "run", paper, "--set", "replicates=1", "--workers", str(workers),
+                      "--db", f"{tmp}/run{k}.db") for k in range(3)]
+        print(f"startup: paper grid, one seed a point, {workers} workers: Pool({workers}).map {pool:.2f} s, "
+              f"wsweep run {min(runs):.2f} s (best of 3) -> {min(runs) / pool:.2f}x")
+        one = timed("-m", "wsweep", "run", paper, "--workers", "1", "--db", f"{tmp}/one.db")
+        two = timed("-m", "wsweep", "run", paper, "--workers", "2", "--db", f"{tmp}/two.db")
+        print(f"startup: shipped 3-seed grid: 1 worker {one:.2f} s, 2 workers {two:.2f} s -> "
+              f"T(1) / (2 T(2)) = {one / (2 * two):.3f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("part", nargs="?", default="all", choices=["efficiency", "throughput", "memory", "all"])
+    parser.add_argument("part", nargs="?", default="all",
+                        choices=["efficiency", "throughput", "memory", "startup", "all"])
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
     print(f"machine: {machine()}")
-    for part in ("efficiency", "throughput", "memory"):
+    for part in ("efficiency", "throughput", "memory", "startup"):
         if args.part in (part, "all"):
             globals()[part](args.workers)
 

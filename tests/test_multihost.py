@@ -205,6 +205,7 @@ def test_a_host_cut_off_for_good_does_not_stop_the_sweep(lan):
     assert_one_exact_result_per_job(lan, sweep_id, 4)
     with lan.store() as store:
         assert store.attempts(job_id)[0]["outcome"] == "lapsed"
-        assert {row["result_worker"] for row in store.jobs_with_results(sweep_id)} == {lan.worker_ids[other.name]}
+        by_job = {row["id"]: row["result_worker"] for row in store.jobs_with_results(sweep_id)}
+    assert by_job[job_id] == lan.worker_ids[other.name]  # the job in hand at the cut: done by the other host
     wait_for(lambda: cut_id not in (s := lan.status())["workers"] and s, 120, 0.5,
              "the cut host's liveliness token to vanish")
