@@ -393,6 +393,7 @@ class Coordinator:
     def _on_submit(self, request: p.SubmitRequest) -> p.SubmitReply:
         config = parse_sweep_text(request.config, request.source, list(request.overrides))
         sweep_id = submit_sweep(self.store, config, request.config, self.clock())
+        self.configs[sweep_id] = config  # parsed once: the stored copy need not be parsed again
         self._wake()
         log.info("sweep %d (%s): %d jobs", sweep_id, config.name, config.n_jobs)
         return p.SubmitReply(sweep_id, config.n_jobs)

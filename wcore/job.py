@@ -239,10 +239,10 @@ class Job:
 
     def to_dict(self) -> dict[str, Any]:
         return {
-            "world": dataclasses.asdict(self.world),
+            "world": _flat(self.world),
             "agents": [a.to_dict() for a in self.agents],
-            "training": dataclasses.asdict(self.training),
-            "fitness": dataclasses.asdict(self.fitness),
+            "training": _flat(self.training),
+            "fitness": _flat(self.fitness),
             "seed": self.seed,
         }
 
@@ -381,3 +381,8 @@ def paper_collection(r: tuple[float, ...] | list[float]) -> tuple[Agent, ...]:
         Agent("nest", ("n",), (("arrived_at_nest", r[2]),), r[3]),
         Agent("predator", ("p",), (("shook_off_predator", r[4]),), r[5]),
     )
+
+
+def _flat(value: Any) -> dict[str, Any]:
+    """A flat dataclass of plain values as a mapping (``dataclasses.asdict`` deep-copies, slowly)."""
+    return {f.name: getattr(value, f.name) for f in dataclasses.fields(value)}

@@ -31,7 +31,7 @@ import numpy as np
 
 from wcore.config import JOB_KEYS, apply_overrides, job_from_config, load_yaml, used_reward_params
 from wcore.job import MAX_SEED, Job
-from wcore.validate import JobError, as_mapping, check_int
+from wcore.validate import JobError, as_mapping, check_int, check_number
 
 #: The kinds of sweep; the section saying what a sweep of a kind varies has the kind's name.
 KINDS = ("grid", "ga", "optuna")
@@ -194,6 +194,10 @@ def _parse_grid(grid: Any, base: dict[str, Any], replicates: int) -> tuple[tuple
     if n_jobs > MAX_JOBS:
         raise JobError("grid", f"asks for {n_jobs} jobs; at most {MAX_JOBS}")
     for path, values in axes:
+        if path.startswith("rewards."):  # a reward parameter is a number, whatever else holds
+            for k, value in enumerate(values):
+                check_number(f"grid.{path}[{k}]", value)
+            continue
         for k, value in enumerate(values):
             try:
                 probe.job({path: value}, 0)
