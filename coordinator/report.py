@@ -52,6 +52,7 @@ def sweep_report(store: Store, sweep: Any) -> dict[str, Any]:
         {
             "generation": g["generation"],
             "size": len(json.loads(g["population"])),
+            "points": json.loads(g["points"]),  # the row (point) of each genome of the population
             "best": g["best"],
             "mean": g["mean"],
             "complete": g["fitness"] is not None,

@@ -20,7 +20,8 @@ from wcore.validate import JobError
 from wsweep.client import ServiceError
 
 #: The subcommands, in the order ``wsweep --help`` lists them.
-COMMANDS = ("train", "run", "coordinator", "worker", "submit", "status", "results", "show", "plot", "replay")
+COMMANDS = ("train", "run", "coordinator", "worker", "submit", "status", "results", "show", "plot", "replay",
+            "dashboard")
 
 
 class UsageError(Exception):

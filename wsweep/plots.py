@@ -54,8 +54,13 @@ def save_png(fig: Figure, path: Path, dpi: int = 100) -> Path:
 
 def agent_colours(agents: tuple[Agent, ...]) -> list[str]:
     """One colour per agent: the paper's three by name, others from a fixed cycle."""
-    others = iter(OTHER_COLOURS * (1 + len(agents) // len(OTHER_COLOURS)))
-    return [NAMED_COLOURS.get(a.name) or next(others) for a in agents]
+    return name_colours([a.name for a in agents])
+
+
+def name_colours(names: list[str]) -> list[str]:
+    """The colours of agents with these names, in order (:func:`agent_colours`)."""
+    others = iter(OTHER_COLOURS * (1 + len(names) // len(OTHER_COLOURS)))
+    return [NAMED_COLOURS.get(name) or next(others) for name in names]
 
 
 def agent_label(agent: Agent) -> str:

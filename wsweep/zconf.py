@@ -76,17 +76,18 @@ class ZenohOptions:
         )
 
 
-def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add the shared connection flags to a command's parser."""
+def add_zenoh_arguments(parser: argparse.ArgumentParser, listen: bool = True) -> None:
+    """Add the shared connection flags to a command's parser (``listen=False``: all but -l/--listen)."""
     group = parser.add_argument_group("Zenoh connection")
     group.add_argument(
         "-e", "--connect", action="append", default=[], metavar="ENDPOINT",
         help="endpoint to connect to, e.g. tcp/192.168.1.10:7447 (repeatable); none: find the coordinator by scouting",
     )
-    group.add_argument(
-        "-l", "--listen", action="append", default=[], metavar="ENDPOINT",
-        help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)",
-    )
+    if listen:
+        group.add_argument(
+            "-l", "--listen", action="append", default=[], metavar="ENDPOINT",
+            help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)",
+        )
     group.add_argument("-c", "--config", dest="zenoh_config", metavar="FILE", help="a Zenoh config file (JSON5)")
     group.add_argument(
         "--cfg", action="append", default=[], metavar="KEY:VALUE",
@@ -102,7 +103,7 @@ def options_from_args(args: argparse.Namespace) -> ZenohOptions:
     return ZenohOptions(
         mode=args.mode,
         connect=list(args.connect),
-        listen=list(args.listen),
+        listen=list(getattr(args, "listen", [])),
         config_file=args.zenoh_config,
         cfg=list(args.cfg),
         multicast_scouting=not args.no_multicast_scouting,

@@ -1,0 +1,90 @@
+// Shared by every page: the live status stream, JSON requests, and formatting.
+
+const live = () => document.getElementById("live");
+
+// Calls onStatus with each status view the server pushes (server-sent events, at most one a second).
+export function subscribe(onStatus) {
+  const source = new EventSource("/api/events");
+  source.addEventListener("status", (event) => {
+    const status = JSON.parse(event.data);
+    if (status.error) {
+      live().className = "live off";
+      live().textContent = `service: ${status.error}`;
+      return;
+    }
+    live().className = "live on";
+    live().textContent = `live · updated ${new Date().toLocaleTimeString()}`;
+    onStatus(status);
+  });
+  source.onerror = () => { live().className = "live off"; live().textContent = "reconnecting…"; };
+  return source;
+}
+
+export async function getJSON(url) {
+  const response = await fetch(url);
+  const body = await response.json();
+  if (!response.ok) throw new Error(body.error || `${response.status} ${response.statusText}`);
+  return body;
+}
+
+// An element: el("td", {class: "text"}, "text or node", ...)
+export function el(tag, attrs = {}, ...children) {
+  const node = document.createElement(tag);
+  for (const [key, value] of Object.entries(attrs)) {
+    if (value === undefined || value === null || value === false) continue;
+    node.setAttribute(key, value === true ? "" : value);
+  }
+  node.append(...children.filter((c) => c !== undefined && c !== null));
+  return node;
+}
+
+export function num(value, digits = 3) {
+  return value === null || value === undefined ? "-" : Number(value).toFixed(digits);
+}
+
+export function meanSd(value, sd, n, digits = 3) {
+  return n > 1 ? `${num(value, digits)} ±${num(sd, digits)}` : num(value, digits);
+}
+
+export function duration(seconds) {
+  if (seconds === null || seconds === undefined || !isFinite(seconds)) return "-";
+  const s = Math.round(seconds);
+  if (s < 60) return `${s}s`;
+  if (s < 3600) return `${Math.floor(s / 60)}m${String(s % 60).padStart(2, "0")}s`;
+  return `${Math.floor(s / 3600)}h${String(Math.floor((s % 3600) / 60)).padStart(2, "0")}m`;
+}
+
+// A sweep's progress as text: "120/125 jobs, 3 failed, 4.1 jobs/s, ETA 2s" (a GA adds its generation).
+export function progressText(sweep) {
+  const parts = [`${sweep.ended}/${sweep.total} jobs`];
+  if (sweep.kind === "ga" && sweep.generation !== null && sweep.generation !== undefined) {
+    parts.unshift(`generation ${sweep.generation + 1}/${sweep.generations}`);
+  }
+  if (sweep.counts.failed) parts.push(`${sweep.counts.failed} failed`);
+  if (sweep.state === "running") {
+    parts.push(sweep.rate === null ? "rate -" : `${sweep.rate.toFixed(1)} jobs/s`);
+    if (sweep.kind !== "ga") parts.push(`ETA ${duration(sweep.eta)}`);
+  }
+  parts.push(sweep.state);
+  return parts.join(" · ");
+}
+
+export function setBar(bar, sweep) {
+  const fraction = sweep.total ? sweep.ended / sweep.total : 1;
+  bar.firstElementChild.style.width = `${(100 * fraction).toFixed(1)}%`;
+  bar.classList.toggle("done", sweep.state !== "running");
+  bar.setAttribute("role", "progressbar");
+  bar.setAttribute("aria-valuenow", String(sweep.ended));
+  bar.setAttribute("aria-valuemax", String(sweep.total));
+}
+
+export function lastLine(text) {
+  const lines = (text || "").trim().split("\n");
+  return lines[lines.length - 1];
+}
+
+export function showError(error) {
+  const box = document.getElementById("error");
+  box.textContent = String(error.message || error);
+  box.hidden = false;
+}
