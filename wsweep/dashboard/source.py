@@ -119,20 +119,27 @@ class Live:
             queue.put_nowait(payload)
 
     async def events(self) -> AsyncIterator[str]:
-        """One listener's stream: the newest status view each time it comes, as SSE ``status`` events."""
+        """One listener's stream: the newest status view as SSE ``status`` events, at most one per ``every`` s."""
         queue: asyncio.Queue[str] = asyncio.Queue(maxsize=1)
         self._listeners.add(queue)
         self._listening.set()
+        sent = -self.every
         try:
             if self.latest is not None:
                 yield _event(self.latest)
+                sent = self.clock()
             while True:
                 try:
                     payload = await asyncio.wait_for(queue.get(), KEEPALIVE)
                 except TimeoutError:
                     yield ": keep-alive\n\n"
                     continue
+                early = sent + self.every - self.clock()
+                if early > 0:  # came sooner than a second after the last one: send the newest when it is time
+                    await asyncio.sleep(early)
+                    payload = queue.get_nowait() if not queue.empty() else payload
                 yield _event(payload)
+                sent = self.clock()
         finally:
             self._listeners.discard(queue)
 

@@ -52,13 +52,17 @@ function renderOwnerMaps() {
       `${a.label}: ${result.ownership[k].toFixed(0)}%`)),
     el("span", {}, el("span", { class: "swatch", style: `background:${UNVISITED_COLOUR}` }), "never visited in training"));
   const names = result.agents.map((a) => a.name);
-  document.getElementById("owner-maps").replaceChildren(...result.owner_maps.map((slice, p) => el("div", { class: "slice" },
-    el("h3", {}, `p=${p}`),
-    ...slice.map((block, i) => el("div", { class: "cells", title: `i=${i}` }, ...block.flatMap((row, f) => row.map((owner, n) =>
-      el("div", {
-        style: `background:${owner === UNVISITED ? UNVISITED_COLOUR : colours[owner]}`,
-        title: `x = (i=${i}, n=${n}, f=${f}, p=${p}): ${owner === UNVISITED ? "never visited" : names[owner]}`,
-      }))))))));
+  const cell = (owner, i, n, f, p) => el("div", {
+    style: `background:${owner === UNVISITED ? UNVISITED_COLOUR : colours[owner]}`,
+    title: `x = (i=${i}, n=${n}, f=${f}, p=${p}): ${owner === UNVISITED ? "never visited" : names[owner]}`,
+  });
+  // One block per i: rows f = 0..9, columns n = 0..8, as plot --result draws it.
+  const block = (rows, i, p) => [
+    el("div", { class: "block" }, `i=${i}: rows f=0..9, columns n=0..8`),
+    el("div", { class: "cells" }, ...rows.flatMap((row, f) => row.map((owner, n) => cell(owner, i, n, f, p)))),
+  ];
+  document.getElementById("owner-maps").replaceChildren(...result.owner_maps.map((slice, p) =>
+    el("div", { class: "slice" }, el("h3", {}, `p=${p}`), ...slice.flatMap((rows, i) => block(rows, i, p)))));
 }
 
 // ---- the replay -------------------------------------------------------------------------------------------
@@ -163,13 +167,13 @@ function play() {
   if (replay.t >= replay.trace.leader.length) replay.t = 0;
   const rate = Number(document.getElementById("speed").value);
   replay.playing = setInterval(() => step(1), 1000 / rate);
-  document.getElementById("play").textContent = "⏸ pause";
+  document.getElementById("play").textContent = "Pause";
 }
 
 function stop() {
   if (replay.playing !== null) clearInterval(replay.playing);
   replay.playing = null;
-  document.getElementById("play").textContent = "▶ play";
+  document.getElementById("play").textContent = "Play";
 }
 
 document.getElementById("replay-load").addEventListener("click", loadReplay);

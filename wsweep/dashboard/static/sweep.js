@@ -193,10 +193,11 @@ function renderScatter(rows) {
     error_y: { type: "data", array: rows.map((i) => c.F_sd[i]), visible: spread, color: "#cccccc", thickness: 1 },
   };
   const layout = {
-    margin: MARGIN, hovermode: "closest", uirevision: "keep", showlegend: false,
-    xaxis: { title: { text: "P: predator encounters (lower is better)" }, rangemode: "tozero" },
-    yaxis: { title: { text: "F: food delivered (higher is better)" }, rangemode: "tozero" },
-    annotations: [{ xref: "paper", yref: "paper", x: 1, y: 1, xanchor: "right", showarrow: false, align: "right",
+    margin: { ...MARGIN, t: 30 }, hovermode: "closest", uirevision: "keep", showlegend: false,
+    // Bars of ± sd may reach below 0; F and P cannot.
+    xaxis: { title: { text: "P: predator encounters (lower is better)" }, range: range(rows.map((i) => c.P[i] + c.P_sd[i])) },
+    yaxis: { title: { text: "F: food delivered (higher is better)" }, range: range(rows.map((i) => c.F[i] + c.F_sd[i])) },
+    annotations: [{ xref: "paper", yref: "paper", x: 0, y: 1.06, xanchor: "left", showarrow: false, align: "left",
       text: `<span style="color:${FORAGER}">● best ${TOP} foragers</span>  ` +
         `<span style="color:${AVOIDER}">● best ${TOP} avoiders</span>` }],
   };
@@ -206,6 +207,12 @@ function renderScatter(rows) {
     node.dataset.bound = "1";
     node.on("plotly_click", (event) => { window.location.href = `/results/${event.points[0].customdata}`; });
   }
+}
+
+// An axis from a little below 0 to a little above the largest value (mean + sd) shown.
+function range(tops) {
+  const top = Math.max(1e-9, ...tops) * 1.05;
+  return [-0.03 * top, top];
 }
 
 function renderHeatControls() {
