@@ -15,10 +15,7 @@ from __future__ import annotations
 import json
 import os
 import re
-import select
 import shutil
-import subprocess
-import sys
 import time
 import urllib.request
 from pathlib import Path
@@ -26,16 +23,15 @@ from pathlib import Path
 import pytest
 
 from coordinator.report import ranked
-from tests.service_helpers import ROOT, Cluster, wait_for, wsweep
+from tests.dashboard_helpers import CHROMEDRIVER, CHROMIUM, chromium, start_dashboard, stop
+from tests.service_helpers import Cluster, wait_for, wsweep
 from wcore.job import Job, Result
 from wcore.report import format_w_listing
 
-CHROMIUM, CHROMEDRIVER = "/usr/bin/chromium", "/usr/bin/chromedriver"
 if not (shutil.which(CHROMIUM) and shutil.which(CHROMEDRIVER)):
     pytest.skip(f"needs Debian's Chromium ({CHROMIUM}, {CHROMEDRIVER}): apt-get install chromium chromium-driver",
                 allow_module_level=True)
-webdriver = pytest.importorskip("selenium.webdriver", reason="needs selenium (pip install -e '.[test]')")
-from selenium.webdriver.chrome.service import Service  # noqa: E402
+pytest.importorskip("selenium", reason="needs selenium (pip install -e '.[test]')")
 from selenium.webdriver.common.action_chains import ActionChains  # noqa: E402
 from selenium.webdriver.common.by import By  # noqa: E402
 from selenium.webdriver.support.ui import Select  # noqa: E402
@@ -68,25 +64,6 @@ N_POINTS = 4 * 3 * 2
 N_LONG = 5 * 4 * 2
 
 
-def start_dashboard(*source: str) -> tuple[subprocess.Popen, str]:
-    """``wsweep dashboard`` on a free port; returns the process and the URL it printed."""
-    proc = subprocess.Popen([sys.executable, "-m", "wsweep", "dashboard", *source, "--listen", "127.0.0.1:0"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
-                            start_new_session=True)
-    ready, _, _ = select.select([proc.stdout], [], [], 60)
-    line = proc.stdout.readline() if ready else ""
-    match = re.search(r"http://127\.0\.0\.1:\d+/", line)
-    if not match:
-        proc.kill()
-        raise AssertionError(f"the dashboard printed no URL: {line!r} {proc.stderr.read()}")
-    return proc, match.group(0)
-
-
-def stop(proc: subprocess.Popen) -> None:
-    proc.terminate()
-    proc.wait(15)
-
-
 @pytest.fixture(scope="module")
 def service(tmp_path_factory):
     """A coordinator with two grid sweeps submitted (no worker yet), and the dashboard on it."""
@@ -102,14 +79,7 @@ def service(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def browser():
-    options = webdriver.ChromeOptions()
-    options.binary_location = CHROMIUM
-    for arg in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=1280,800",
-                "--enable-unsafe-swiftshader"):  # WebGL (parallel coordinates) in software, without a warning
-        options.add_argument(arg)
-    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
-    driver.set_script_timeout(30)
+    driver = chromium()
     yield driver
     driver.quit()
 
@@ -128,10 +98,13 @@ def screenshot(driver, name: str, full: bool = False) -> Path:
     folder = Path(os.environ.get("DASHBOARD_SCREENSHOTS") or Path(os.environ.get("TMPDIR", "/tmp")) / "wsweep-shots")
     folder.mkdir(parents=True, exist_ok=True)
     size = driver.get_window_size()
-    if full:
-        height = driver.execute_script("return document.documentElement.scrollHeight")
-        driver.set_window_size(size["width"], height)
-        time.sleep(0.5)  # plots follow the window
+    driver.execute_script("window.scrollTo(0, 0)")
+    if full:  # the window as tall as the page; the plots follow the window, so until the height holds
+        height = 0
+        while height != (height := driver.execute_script("return document.documentElement.scrollHeight")):
+            driver.set_window_size(size["width"], height + size["height"] - driver.execute_script(
+                "return window.innerHeight"))
+            time.sleep(0.5)
     path = folder / f"{name}.png"
     driver.save_screenshot(str(path))
     driver.set_window_size(size["width"], size["height"])
@@ -158,7 +131,8 @@ def test_the_sweeps_page_shows_progress_moving_live_while_a_sweep_runs(service, 
     open_page(browser, url)
     bar = f"tr[data-sweep='{long}'] .bar"
     wait_for(lambda: browser.find_elements(By.CSS_SELECTOR, bar), 30, what="the sweep's row")
-    browser.execute_script("window.notReloaded = true")
+    browser.execute_script("""window.notReloaded = true; window.events = [];
+        new EventSource("/api/events").addEventListener("status", () => window.events.push(performance.now()));""")
     cluster.start_worker()  # the sweep was waiting for a worker: now it starts
     seen = []
 
@@ -173,6 +147,9 @@ def test_the_sweeps_page_shows_progress_moving_live_while_a_sweep_runs(service, 
     assert seen == sorted(seen), f"progress went back: {seen}"
     assert sum(0 < v < N_LONG for v in seen) >= 2, f"the bar did not move while the sweep ran: {seen}"
     assert browser.execute_script("return window.notReloaded === true"), "the page reloaded"
+    events = browser.execute_script("return window.events")
+    gaps = [(b - a) / 1000 for a, b in zip(events, events[1:])]
+    assert len(gaps) >= 2 and min(gaps) >= 0.95, f"status events not at most once a second: {gaps}"
     row = f"tr[data-sweep='{long}']"
     wait_for(lambda: "done" in browser.execute_script(f"return document.querySelector(\"{row}\").textContent"), 10,
              what="the state done")
@@ -249,7 +226,7 @@ def test_a_click_on_a_scatter_point_opens_its_result_and_the_replay_plays(servic
     browser.find_element(By.ID, "play").click()
     wait_for(lambda: int(browser.find_element(By.ID, "result-page").get_attribute("data-step")) >= 12, 20,
              what="frames to advance")
-    screenshot(browser, "dashboard-result")
+    screenshot(browser, "dashboard-result", full=True)
     browser.find_element(By.ID, "play").click()  # pause
     paused = int(browser.find_element(By.ID, "result-page").get_attribute("data-step"))
     time.sleep(0.5)
@@ -318,19 +295,6 @@ def test_the_store_file_serves_the_same_documents(service):
         assert get_json(f"{local}api/results/{job_id}") == get_json(f"{url}api/results/{job_id}")
     finally:
         stop(dashboard)
-
-
-def test_the_status_stream_updates_at_most_once_a_second(service):
-    _, url, _, _ = service
-    started, events = time.monotonic(), []
-    with urllib.request.urlopen(f"{url}api/events", timeout=30) as stream:
-        while len(events) < 4:
-            line = stream.readline().decode()
-            if line.startswith("event: status"):
-                events.append(time.monotonic())
-    gaps = [b - a for a, b in zip(events, events[1:])]
-    assert min(gaps) >= 0.9, gaps
-    assert time.monotonic() - started < 10
 
 
 @pytest.mark.parametrize(("args", "flag"), [

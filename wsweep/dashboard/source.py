@@ -9,8 +9,9 @@ running sweep's for at most :data:`RESULTS_TTL` seconds, whatever the number of
 pages open.
 
 :class:`Live` asks for the status at most once per ``every`` seconds, and only
-while some page listens; every listener gets the newest status view (a slow one
-skips to it, nothing queues up).
+while some page listens; every listener gets the newest status view when it
+changed, at most once per ``every`` seconds (a slow one skips to the newest, nothing
+queues up).
 """
 
 from __future__ import annotations
@@ -101,7 +102,9 @@ class Live:
                 self._listening.clear()
                 await self._listening.wait()
             started = self.clock()
-            self._publish(await self._status_payload())
+            payload = await self._status_payload()
+            if payload != self.latest:
+                self._publish(payload)
             await asyncio.sleep(max(0.0, self.every - (self.clock() - started)))
 
     async def _status_payload(self) -> str:

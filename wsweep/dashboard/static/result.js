@@ -58,7 +58,7 @@ function renderOwnerMaps() {
   });
   // One block per i: rows f = 0..9, columns n = 0..8, as plot --result draws it.
   const block = (rows, i, p) => [
-    el("div", { class: "block" }, `i=${i}: rows f=0..9, columns n=0..8`),
+    el("div", { class: "block" }, `i=${i}`),
     el("div", { class: "cells" }, ...rows.flatMap((row, f) => row.map((owner, n) => cell(owner, i, n, f, p)))),
   ];
   document.getElementById("owner-maps").replaceChildren(...result.owner_maps.map((slice, p) =>

@@ -6,7 +6,7 @@ const sweepId = Number(root.dataset.sweep);
 const PAGE_SIZE = 25;
 const TOP = 5; // points marked as the best foragers / avoiders in the scatter
 const FORAGER = "#2ca02c", AVOIDER = "#9467bd", BOTH = "#000000", OTHER = "#9aa0a6";
-const CONFIG = { responsive: true, displaylogo: false };
+const CONFIG = { responsive: true, displayModeBar: false }; // drag to zoom, double-click to reset
 const MARGIN = { l: 55, r: 20, t: 10, b: 45 };
 
 let view = null; // the results view now shown
@@ -49,7 +49,10 @@ function render() {
   document.title = `Sweep ${s.id} ${s.name} · wsweep dashboard`;
   if (s.kind === "ga") renderGa(); else renderGrid();
   renderFailed();
-  document.body.dataset.ready = "1";
+  if (!document.body.dataset.ready) {
+    document.body.dataset.ready = "1";
+    performance.mark("wsweep-ready"); // drawn: what bench/dashboard.py times
+  }
 }
 
 // ---- the grid: table --------------------------------------------------------------------------------------

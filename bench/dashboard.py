@@ -1,0 +1,87 @@
+"""Dashboard benchmark (not a test): it prints its figures.
+
+- the time until the page of a sweep of 10 000 results is drawn in the browser
+  (headless Chromium, from navigation start to the page's ``wsweep-ready`` mark),
+  the first time (the coordinator builds the results document) and again;
+- the interval between the live status events a page receives while a sweep runs;
+- the coordinator's throughput on a 10 000-job grid of tiny jobs with no dashboard,
+  and again with the dashboard open on that sweep's page (which asks for the growing
+  results document again as they come in).
+
+A real coordinator, 2 worker processes and ``wsweep dashboard --connect`` over Zenoh
+on 127.0.0.1, as the tests run them.
+
+    python bench/dashboard.py [--points 10000] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+from bench.service import machine, span, with_cluster
+from tests.dashboard_helpers import chromium, start_dashboard, stop
+from tests.service_helpers import Cluster, tiny_grid, wait_for
+
+
+def grid(points: int, name: str) -> dict:
+    """``points`` jobs of 300 steps: two reward axes of sqrt(points) values."""
+    side = round(points ** 0.5)
+    axis = [round(0.1 + 0.9 * k / (side - 1), 9) for k in range(side)]
+    return tiny_grid(name=name, training={"q_steps": 100, "w_steps": 100, "test_steps": 100},
+                     grid={"rewards.r1": axis, "rewards.r3": axis})
+
+
+def ready_seconds(driver, url: str) -> float:
+    """Seconds from navigation start until the page marked itself drawn."""
+    driver.get(url)
+    mark = wait_for(lambda: driver.execute_script(
+        "const m = performance.getEntriesByName('wsweep-ready'); return m.length ? m[0].startTime : null"),
+        120, 0.02, "the page to draw")
+    return mark / 1000
+
+
+def run(cluster: Cluster, points: int, workers: int) -> None:
+    quiet = cluster.submit(grid(points, "no-dashboard"))
+    cluster.wait_done(quiet, timeout=900)
+    wall, _, n = span(cluster.db, quiet)
+    print(f"throughput, no dashboard: {n} jobs, {workers} workers: {wall:.2f} s -> {n / wall:.0f} jobs/s")
+
+    dashboard, url = start_dashboard(*cluster.connect_args)
+    driver = chromium()
+    try:
+        first = ready_seconds(driver, f"{url}sweeps/{quiet}")
+        again = ready_seconds(driver, f"{url}sweeps/{quiet}")
+        print(f"sweep page of {n} results ready in the browser: {first:.2f} s (first), {again:.2f} s (again)")
+
+        watched = cluster.submit(grid(points, "with-dashboard"))
+        driver.get(f"{url}sweeps/{watched}")  # its page, live: the results asked again as they come in
+        driver.execute_script("""window.events = [];
+            new EventSource('/api/events').addEventListener('status', () => window.events.push(performance.now()));""")
+        cluster.wait_done(watched, timeout=900)
+        wall, _, n = span(cluster.db, watched)
+        print(f"throughput, dashboard open on the sweep's page: {n} jobs: {wall:.2f} s -> {n / wall:.0f} jobs/s")
+        events = driver.execute_script("return window.events")
+        gaps = [(b - a) / 1000 for a, b in zip(events, events[1:])]
+        if gaps:
+            print(f"live status events while it ran: {len(events)}, interval min {min(gaps):.3f} s, "
+                  f"median {statistics.median(gaps):.3f} s")
+    finally:
+        driver.quit()
+        stop(dashboard)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--points", type=int, default=10_000, help="jobs per sweep (default 10000)")
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    print(f"machine: {machine()}")
+    started = time.monotonic()
+    with_cluster(args.workers, lambda cluster: run(cluster, args.points, args.workers))
+    print(f"(benchmark took {time.monotonic() - started:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
