@@ -1,8 +1,11 @@
 """Dashboard benchmark (not a test): it prints its figures.
 
 - the time until the page of a sweep of 10 000 results is drawn in the browser
-  (headless Chromium, from navigation start to the page's ``wsweep-ready`` mark),
-  the first time (the coordinator builds the results document) and again;
+  (headless Chromium, from navigation start to the page's ``wsweep-ready`` mark: the
+  ranked table and F against P, the first screen at 1280 x 800), the first time (the
+  browser compiles plotly.js, the coordinator builds the results document) and again;
+  and until the plots below (heat map, parallel coordinates, main effects, drawn when
+  scrolled to) are drawn too;
 - the interval between the live status events a page receives while a sweep runs;
 - the coordinator's throughput on a 10 000-job grid of tiny jobs with no dashboard,
   and again with the dashboard open on that sweep's page (which asks for the growing
@@ -42,6 +45,17 @@ def ready_seconds(driver, url: str) -> float:
     return mark / 1000
 
 
+def below_seconds(driver) -> float:
+    """Seconds from scrolling to the bottom until every plot drawn on scrolling to it is drawn."""
+    started = time.monotonic()
+    driver.execute_script("window.scrollTo(0, document.body.scrollHeight)")
+    for plot in ("heat", "effects", "parcoords"):
+        driver.execute_script(f"document.getElementById('{plot}').scrollIntoView()")
+        wait_for(lambda p=plot: driver.execute_script(f"return document.getElementById('{p}').dataset.drawn"),
+                 120, 0.02, f"the {plot} plot")
+    return time.monotonic() - started
+
+
 def run(cluster: Cluster, points: int, workers: int) -> None:
     quiet = cluster.submit(grid(points, "no-dashboard"))
     cluster.wait_done(quiet, timeout=900)
@@ -52,8 +66,11 @@ def run(cluster: Cluster, points: int, workers: int) -> None:
     driver = chromium()
     try:
         first = ready_seconds(driver, f"{url}sweeps/{quiet}")
-        again = ready_seconds(driver, f"{url}sweeps/{quiet}")
-        print(f"sweep page of {n} results ready in the browser: {first:.2f} s (first), {again:.2f} s (again)")
+        again = [ready_seconds(driver, f"{url}sweeps/{quiet}") for _ in range(3)]
+        below = below_seconds(driver)
+        print(f"sweep page of {n} results ready in the browser (table, F against P): {first:.2f} s the first time, "
+              f"then {', '.join(f'{s:.2f}' for s in again)} s; the plots below it drawn {below:.2f} s after a "
+              "scroll to them")
 
         watched = cluster.submit(grid(points, "with-dashboard"))
         driver.get(f"{url}sweeps/{watched}")  # its page, live: the results asked again as they come in

@@ -187,8 +187,12 @@ def test_the_grid_page_ranks_filters_and_plots_as_the_results_document(service, 
     assert "of 6 points" in browser.find_element(By.ID, "page-info").text
     Select(browser.find_element(By.CSS_SELECTOR, "#filters select[data-path='rewards.r1']")).select_by_value("")
     # The plots: one scatter point per point, a 4 x 3 heat map at r5 = a chosen value, parallel
-    # coordinates, one main-effect bar per axis.
+    # coordinates, one main-effect bar per axis (those below the first screen drawn when scrolled to).
     assert len(browser.find_elements(By.CSS_SELECTOR, "#scatter .scatterlayer .point")) == N_POINTS
+    for plot in ("heat", "parcoords", "effects"):
+        browser.execute_script(f"document.getElementById('{plot}').scrollIntoView()")
+        wait_for(lambda p=plot: browser.execute_script(f"return document.getElementById('{p}').dataset.drawn"),
+                 30, what=f"the {plot} plot")
     Select(browser.find_element(By.CSS_SELECTOR, "#heat-controls select[aria-label='heat map at r5']")) \
         .select_by_value("0.8")
     heat = browser.execute_script("return document.getElementById('heat').data[0].z")

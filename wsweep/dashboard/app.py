@@ -31,6 +31,7 @@ from collections.abc import AsyncIterator
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import asynccontextmanager
 from importlib import resources
+from importlib.metadata import version
 from typing import Any
 
 import jinja2
@@ -58,6 +59,8 @@ MAX_REPLAY_STEPS = 10_000
 TRACES_KEPT = 16
 
 PLOTLY_JS = resources.files("plotly") / "package_data" / "plotly.min.js"
+#: Where pages load plotly.js from: the version in the name, so browsers may keep it (4.6 MB) for good.
+PLOTLY_URL = f"/static/plotly-{version('plotly')}.min.js"
 
 
 def create_app(source: Source, every: float = 1.0) -> Starlette:
@@ -70,7 +73,8 @@ def create_app(source: Source, every: float = 1.0) -> Starlette:
     def page(name: str, **context: Any) -> Any:
         async def endpoint(request: Request) -> Response:
             values = {key: request.path_params[key] for key in request.path_params}
-            return templates.TemplateResponse(request, f"{name}.html", {"page": name, **context, **values})
+            return templates.TemplateResponse(request, f"{name}.html",
+                                              {"page": name, "plotly": PLOTLY_URL, **context, **values})
         return endpoint
 
     async def events(request: Request) -> Response:
@@ -99,7 +103,8 @@ def create_app(source: Source, every: float = 1.0) -> Starlette:
         return JSONResponse(await traces.get(job_id, steps, document["job"]))
 
     async def plotly_js(request: Request) -> Response:
-        return FileResponse(str(PLOTLY_JS), media_type="text/javascript")
+        return FileResponse(str(PLOTLY_JS), media_type="text/javascript",
+                            headers={"Cache-Control": "public, max-age=31536000, immutable"})
 
     @asynccontextmanager
     async def lifespan(app: Starlette) -> AsyncIterator[None]:
@@ -116,16 +121,19 @@ def create_app(source: Source, every: float = 1.0) -> Starlette:
             Route("/sweeps/{sweep_id:int}", page("sweep")),
             Route("/results/{job_id:int}", page("result", replay_steps=REPLAY_STEPS)),
             Route("/workers", page("workers")),
-            Route("/api/events", events),
-            Route("/api/status", status),
-            Route("/api/sweeps/{sweep_id:int}/results", results),
-            Route("/api/results/{job_id:int}", result),
-            Route("/api/results/{job_id:int}/job.json", job_json),
-            Route("/api/results/{job_id:int}/trace", trace),
-            Route("/static/plotly.min.js", plotly_js),
+            # The documents compressed (a 10 000-point results view: 950 kB -> 120 kB); the files not: they
+            # are kept by the browser, and compressing plotly.js costs more than sending it on a LAN.
+            Mount("/api", middleware=[Middleware(GZipMiddleware, minimum_size=2048)], routes=[
+                Route("/events", events),
+                Route("/status", status),
+                Route("/sweeps/{sweep_id:int}/results", results),
+                Route("/results/{job_id:int}", result),
+                Route("/results/{job_id:int}/job.json", job_json),
+                Route("/results/{job_id:int}/trace", trace),
+            ]),
+            Route(PLOTLY_URL, plotly_js),
             Mount("/static", StaticFiles(packages=[("wsweep.dashboard", "static")]), name="static"),
         ],
-        middleware=[Middleware(GZipMiddleware, minimum_size=2048)],
         exception_handlers={JobError: _not_found, ServiceError: _unavailable, HTTPException: _http_error},
         lifespan=lifespan,
     )

@@ -10,12 +10,23 @@ const CONFIG = { responsive: true, displayModeBar: false }; // drag to zoom, dou
 const MARGIN = { l: 55, r: 20, t: 10, b: 45 };
 
 let view = null; // the results view now shown
+// plotly.js (4.6 MB to compile) loads while the results are fetched; the tables do not wait for it.
+let plotting = false;
+const plotly = new Promise((resolve, reject) => {
+  const script = el("script", { src: root.dataset.plotly });
+  script.onload = () => { plotting = true; resolve(); };
+  script.onerror = () => reject(new Error(`cannot load ${root.dataset.plotly}`));
+  document.head.append(script);
+});
 const state = { sort: "rank_F", descending: false, filters: {}, page: 0, heat: null, generation: null };
 
 // ---- loading, live ---------------------------------------------------------------------------------------
 
 let fetched = { ended: -1, state: null }, inFlight = false, lastFetch = 0, timer = null;
-const MIN_REFETCH_MS = 2000; // a running sweep's results are asked again at most every 2 s
+// A running sweep's results are asked again at most every 2 s, and at most 5% of the time: a big
+// sweep's document costs the coordinator (and this page) in proportion to its rows.
+const MIN_REFETCH_MS = 2000, BUSY_SHARE = 0.05;
+let refetchMs = MIN_REFETCH_MS;
 
 async function load() {
   inFlight = true;
@@ -25,10 +36,15 @@ async function load() {
     const c = view.sweep.counts;
     fetched = { ended: c.done + c.failed, state: view.sweep.state };
     render();
+    if (!plotting) {
+      await plotly;
+      render();
+    }
   } catch (error) {
     showError(error);
   } finally {
     inFlight = false;
+    refetchMs = Math.max(MIN_REFETCH_MS, (Date.now() - lastFetch) / BUSY_SHARE);
   }
 }
 
@@ -39,7 +55,7 @@ function onStatus(status) {
   document.getElementById("progress-text").textContent = progressText(sweep);
   const changed = sweep.ended !== fetched.ended || sweep.state !== fetched.state;
   if (!changed || inFlight || timer) return;
-  const wait = Math.max(0, lastFetch + MIN_REFETCH_MS - Date.now());
+  const wait = Math.max(0, lastFetch + refetchMs - Date.now());
   timer = setTimeout(() => { timer = null; load(); }, wait);
 }
 
@@ -49,10 +65,28 @@ function render() {
   document.title = `Sweep ${s.id} ${s.name} · wsweep dashboard`;
   if (s.kind === "ga") renderGa(); else renderGrid();
   renderFailed();
-  if (!document.body.dataset.ready) {
+  if (plotting && !document.body.dataset.ready) {
     document.body.dataset.ready = "1";
     performance.mark("wsweep-ready"); // drawn: what bench/dashboard.py times
   }
+}
+
+// Draws with draw() when node is on screen: now if it is, else when it is scrolled to (WebGL plots of
+// thousands of lines take a while, and need not hold up the rest of the page).
+const pending = new Map();
+const onScreen = new IntersectionObserver((entries) => {
+  for (const entry of entries) {
+    if (!entry.isIntersecting || !pending.has(entry.target)) continue;
+    const draw = pending.get(entry.target);
+    pending.delete(entry.target);
+    onScreen.unobserve(entry.target);
+    draw();
+  }
+});
+
+function whenVisible(node, draw) {
+  if (!pending.has(node)) onScreen.observe(node);
+  pending.set(node, () => { draw(); node.dataset.drawn = "1"; });
 }
 
 // ---- the grid: table --------------------------------------------------------------------------------------
@@ -273,14 +307,15 @@ function renderHeat() {
   const layout = { margin: MARGIN, uirevision: "keep",
     xaxis: { title: { text: x }, type: "category" }, yaxis: { title: { text: y }, type: "category" } };
   const node = document.getElementById("heat");
-  Plotly.react(node, [trace], layout, CONFIG);
-  if (!node.dataset.bound) {
+  whenVisible(node, () => {
+    Plotly.react(node, [trace], layout, CONFIG);
+    if (node.dataset.bound) return;
     node.dataset.bound = "1";
     node.on("plotly_click", (event) => {
       const id = event.points[0].customdata;
       if (id !== null) window.location.href = `/results/${id}`;
     });
-  }
+  });
 }
 
 function renderParcoords(rows) {
@@ -298,7 +333,9 @@ function renderParcoords(rows) {
     dimensions: [...view.axes.map(dimension),
       { label: "F", values: rows.map((i) => c.F[i]) }, { label: "P", values: rows.map((i) => c.P[i]) }],
   };
-  Plotly.react("parcoords", [trace], { margin: { l: 50, r: 60, t: 40, b: 20 }, uirevision: "keep" }, CONFIG);
+  const node = document.getElementById("parcoords");
+  whenVisible(node, () => Plotly.react(node, [trace], { margin: { l: 50, r: 60, t: 40, b: 20 }, uirevision: "keep" },
+    CONFIG));
 }
 
 function renderEffects() {
@@ -322,11 +359,13 @@ function renderEffects() {
     yaxis2: { title: { text: "mean F" }, anchor: "x2" },
     legend: { orientation: "h", y: -0.2 },
   };
-  Plotly.react("effects", [bars, ...lines], layout, CONFIG);
+  const node = document.getElementById("effects");
+  whenVisible(node, () => Plotly.react(node, [bars, ...lines], layout, CONFIG));
 }
 
 function renderGridParts() {
   const rows = renderTable();
+  if (!plotting) return;
   renderScatter(rows);
   renderParcoords(rows);
 }
@@ -335,6 +374,7 @@ function renderGrid() {
   document.getElementById("grid").hidden = false;
   renderFilters();
   renderGridParts();
+  if (!plotting) return;
   const heat = document.getElementById("heat").closest(".panel");
   heat.hidden = view.axes.length < 2;
   if (view.axes.length >= 2) { renderHeatControls(); renderHeat(); }
@@ -345,6 +385,8 @@ function renderGrid() {
 
 function renderGa() {
   document.getElementById("ga").hidden = false;
+  renderBest();
+  if (!plotting) return;
   const gens = view.generations.filter((g) => g.complete && g.best !== null);
   const w = view.fitness_weights;
   Plotly.react("ga-fitness", [
@@ -356,7 +398,6 @@ function renderGa() {
     yaxis: { title: { text: `fitness = ${w.c_f ?? 1}·F − ${w.c_p ?? 1}·P` } }, legend: { orientation: "h", y: 1.1 } },
   CONFIG);
   renderPopulation();
-  renderBest();
 }
 
 function renderPopulation() {
