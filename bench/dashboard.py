@@ -39,10 +39,15 @@ def grid(points: int, name: str) -> dict:
 def ready_seconds(driver, url: str) -> float:
     """Seconds from navigation start until the page marked itself drawn."""
     driver.get(url)
-    mark = wait_for(lambda: driver.execute_script(
-        "const m = performance.getEntriesByName('wsweep-ready'); return m.length ? m[0].startTime : null"),
-        120, 0.02, "the page to draw")
-    return mark / 1000
+    return mark_seconds(driver, "wsweep-ready")
+
+
+def mark_seconds(driver, mark: str) -> float:
+    """Seconds from navigation start to the page's performance mark ``mark`` (``wsweep-table``: the table drawn)."""
+    at = wait_for(lambda: driver.execute_script(
+        f"const m = performance.getEntriesByName('{mark}'); return m.length ? m[0].startTime : null"),
+        120, 0.02, f"the page's mark {mark}")
+    return at / 1000
 
 
 def below_seconds(driver) -> float:
@@ -66,11 +71,12 @@ def run(cluster: Cluster, points: int, workers: int) -> None:
     driver = chromium()
     try:
         first = ready_seconds(driver, f"{url}sweeps/{quiet}")
+        table = mark_seconds(driver, "wsweep-table")
         again = [ready_seconds(driver, f"{url}sweeps/{quiet}") for _ in range(3)]
         below = below_seconds(driver)
-        print(f"sweep page of {n} results ready in the browser (table, F against P): {first:.2f} s the first time, "
-              f"then {', '.join(f'{s:.2f}' for s in again)} s; the plots below it drawn {below:.2f} s after a "
-              "scroll to them")
+        print(f"sweep page of {n} results ready in the browser (table, F against P): {first:.2f} s the first time "
+              f"(the table alone {table:.2f} s), then {', '.join(f'{s:.2f}' for s in again)} s; the plots below "
+              f"it drawn {below:.2f} s after a scroll to them")
 
         watched = cluster.submit(grid(points, "with-dashboard"))
         driver.get(f"{url}sweeps/{watched}")  # its page, live: the results asked again as they come in

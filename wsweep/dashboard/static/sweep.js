@@ -65,6 +65,7 @@ function render() {
   document.title = `Sweep ${s.id} ${s.name} · wsweep dashboard`;
   if (s.kind === "ga") renderGa(); else renderGrid();
   renderFailed();
+  if (!performance.getEntriesByName("wsweep-table").length) performance.mark("wsweep-table");
   if (plotting && !document.body.dataset.ready) {
     document.body.dataset.ready = "1";
     performance.mark("wsweep-ready"); // drawn: what bench/dashboard.py times
