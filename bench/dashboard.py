@@ -23,17 +23,17 @@ import argparse
 import statistics
 import time
 
-from bench.service import machine, span, with_cluster
+from bench.service import machine, span, tiny_grid, with_cluster
 from tests.dashboard_helpers import chromium, start_dashboard, stop
-from tests.service_helpers import Cluster, tiny_grid, wait_for
+from wsweep.cluster import LocalCluster, wait_for
 
 
 def grid(points: int, name: str) -> dict:
     """``points`` jobs of 300 steps: two reward axes of sqrt(points) values."""
     side = round(points ** 0.5)
     axis = [round(0.1 + 0.9 * k / (side - 1), 9) for k in range(side)]
-    return tiny_grid(name=name, training={"q_steps": 100, "w_steps": 100, "test_steps": 100},
-                     grid={"rewards.r1": axis, "rewards.r3": axis})
+    return {**tiny_grid({"q_steps": 100, "w_steps": 100, "test_steps": 100}, {"rewards.r1": axis, "rewards.r3": axis}),
+            "name": name}
 
 
 def ready_seconds(driver, url: str) -> float:
@@ -61,7 +61,7 @@ def below_seconds(driver) -> float:
     return time.monotonic() - started
 
 
-def run(cluster: Cluster, points: int, workers: int) -> None:
+def run(cluster: LocalCluster, points: int, workers: int) -> None:
     quiet = cluster.submit(grid(points, "no-dashboard"))
     cluster.wait_done(quiet, timeout=900)
     wall, _, n = span(cluster.db, quiet)

@@ -16,17 +16,19 @@ import json
 import os
 import re
 import shutil
+import socket
 import time
 import urllib.request
 from pathlib import Path
 
 import pytest
 
-from coordinator.report import ranked
 from tests.dashboard_helpers import CHROMEDRIVER, CHROMIUM, chromium, start_dashboard, stop
-from tests.service_helpers import Cluster, wait_for, wsweep
+from tests.service_helpers import Cluster, wsweep
 from wcore.job import Job, Result
+from wcore.ranking import ranked
 from wcore.report import format_w_listing
+from wsweep.cluster import wait_for
 
 if not (shutil.which(CHROMIUM) and shutil.which(CHROMEDRIVER)):
     pytest.skip(f"needs Debian's Chromium ({CHROMIUM}, {CHROMEDRIVER}): apt-get install chromium chromium-driver",
@@ -126,6 +128,7 @@ def get_json(url: str):
         return json.load(response)
 
 
+@pytest.mark.cluster
 def test_the_sweeps_page_shows_progress_moving_live_while_a_sweep_runs(service, browser):
     cluster, url, _, long = service
     open_page(browser, url)
@@ -156,6 +159,7 @@ def test_the_sweeps_page_shows_progress_moving_live_while_a_sweep_runs(service, 
     screenshot(browser, "dashboard-sweeps")
 
 
+@pytest.mark.cluster
 def test_the_grid_page_ranks_filters_and_plots_as_the_results_document(service, browser):
     cluster, url, grid, _ = service
     cluster.wait_done(grid, 180)
@@ -204,6 +208,7 @@ def test_the_grid_page_ranks_filters_and_plots_as_the_results_document(service, 
     screenshot(browser, "dashboard-sweep", full=True)
 
 
+@pytest.mark.cluster
 def test_a_click_on_a_scatter_point_opens_its_result_and_the_replay_plays(service, browser):
     cluster, url, grid, _ = service
     cluster.wait_done(grid, 180)
@@ -248,6 +253,7 @@ def test_a_click_on_a_scatter_point_opens_its_result_and_the_replay_plays(servic
              what="the whole test replayed")
 
 
+@pytest.mark.cluster
 def test_the_ga_page_shows_generations_population_and_best(service, browser):
     cluster, url, grid, _ = service
     cluster.wait_done(grid, 180)
@@ -264,6 +270,7 @@ def test_the_ga_page_shows_generations_population_and_best(service, browser):
     assert population == len(report["generations"][-1]["points"])
 
 
+@pytest.mark.cluster
 def test_the_workers_page_lists_the_workers_alive(service, browser):
     cluster, url, _, _ = service
     names = cluster.service.status(None)["workers"]
@@ -273,6 +280,7 @@ def test_the_workers_page_lists_the_workers_alive(service, browser):
     assert [li.text for li in browser.find_elements(By.CSS_SELECTOR, "#workers li")] == names
 
 
+@pytest.mark.cluster
 def test_pages_fit_a_narrow_window(service, browser):
     cluster, url, grid, _ = service
     cluster.wait_done(grid, 180)
@@ -289,6 +297,7 @@ def test_pages_fit_a_narrow_window(service, browser):
         browser.set_window_size(1280, 800)
 
 
+@pytest.mark.cluster
 def test_the_store_file_serves_the_same_documents(service):
     cluster, url, grid, _ = service
     cluster.wait_done(grid, 180)
@@ -313,12 +322,13 @@ def test_bad_input_is_refused_naming_the_flag(args, flag):
     assert proc.stderr.startswith(f"wsweep dashboard: error: {flag}"), proc.stderr
 
 
-def test_a_missing_store_and_a_port_in_use_are_refused(tmp_path, service):
-    _, url, _, _ = service
+@pytest.mark.cluster
+def test_a_missing_store_and_a_port_in_use_are_refused(tmp_path):
     proc = wsweep("dashboard", "--db", str(tmp_path / "none.db"))
     assert proc.returncode == 1 and "no store at" in proc.stderr, proc.stderr
-    port = url.rstrip("/").rsplit(":", 1)[1]
-    proc = wsweep("dashboard", "--db", str(tmp_path / "none.db"), "--listen", f"127.0.0.1:{port}")
+    with socket.create_server(("127.0.0.1", 0)) as taken:
+        port = taken.getsockname()[1]
+        proc = wsweep("dashboard", "--db", str(tmp_path / "none.db"), "--listen", f"127.0.0.1:{port}")
     assert proc.returncode == 2 and "--listen" in proc.stderr and "in use" in proc.stderr, proc.stderr
 
 

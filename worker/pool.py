@@ -20,8 +20,9 @@ from dataclasses import dataclass
 
 import zenoh
 
+from wire.backoff import compute_backoff
+from wire.zconf import ZenohOptions
 from worker.loop import Stats, Worker
-from wsweep.zconf import ZenohOptions
 
 log = logging.getLogger("wsweep.worker")
 
@@ -52,10 +53,13 @@ def run_worker(settings: WorkerSettings, watch_parent: int | None = None) -> Sta
         return stats
 
 
-def run_pool(settings: WorkerSettings, procs: int) -> int:
-    """Run ``procs`` worker processes until they stop; returns an exit status."""
+def run_pool(settings: WorkerSettings, procs: int, parent: int | None = None) -> int:
+    """Run ``procs`` worker processes until they stop; returns an exit status.
+
+    ``parent``: stop (gracefully) when that process is gone.
+    """
     if procs == 1:
-        run_worker(settings)
+        run_worker(settings, parent)
         return 0
     ctx = multiprocessing.get_context("spawn")
     stopping = threading.Event()
@@ -83,12 +87,15 @@ def run_pool(settings: WorkerSettings, procs: int) -> int:
     children = [start() for _ in range(procs)]
     restarts = 0
     while any(child.is_alive() for child in children):
+        if parent is not None and os.getppid() != parent and not stopping.is_set():
+            log.warning("parent process %d gone; stopping", parent)
+            forward(signal.SIGTERM, None)
         for k, child in enumerate(children):
             child.join(timeout=0.2)
             if child.exitcode not in (None, 0) and not stopping.is_set() and settings.idle_exit is None:
                 restarts += 1
                 log.warning("worker process %d exited with %s; starting another", child.pid, child.exitcode)
-                time.sleep(min(5.0, 0.5 * restarts))
+                time.sleep(compute_backoff(restarts, cap=5.0))
                 children[k] = start()
     return 0 if all(child.exitcode == 0 for child in children) else 1
 

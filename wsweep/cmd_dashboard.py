@@ -13,8 +13,8 @@ import sys
 from functools import partial
 
 from wcore.validate import JobError
+from wire.zconf import add_zenoh_arguments
 from wsweep.args import service
-from wsweep.zconf import add_zenoh_arguments
 
 DEFAULT_LISTEN = "127.0.0.1:8050"
 

@@ -4,7 +4,7 @@
   :class:`Rates`), the workers alive;
 - :func:`results_view`: a sweep's results document in columns (one array per
   column, small enough for 10 000 rows), each point's place in the paper's two
-  rankings (:func:`coordinator.report.ranked`, as ``wsweep results`` ranks), the
+  rankings (:func:`wcore.ranking.ranked`, as ``wsweep results`` ranks), the
   levels of each varying axis and their main effects on F (:func:`main_effects`);
 - :func:`result_view`: one result as ``show`` and ``plot --result`` present it: the
   collection, F, P, the split, the owner map of every slice, the sorted W listing;
@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from coordinator.report import ranked
 from wcore.job import Job, Result
+from wcore.ranking import ranked
 from wcore.report import format_summary, format_w_listing
 from wcore.sweep import point_name
 from wcore.train import trace_test
