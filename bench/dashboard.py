@@ -24,7 +24,6 @@ import statistics
 import time
 
 from bench.service import machine, span, tiny_grid, with_cluster
-from tests.dashboard_helpers import chromium, start_dashboard, stop
 from wsweep.cluster import LocalCluster, wait_for
 
 
@@ -34,6 +33,18 @@ def grid(points: int, name: str) -> dict:
     axis = [round(0.1 + 0.9 * k / (side - 1), 9) for k in range(side)]
     return {**tiny_grid({"q_steps": 100, "w_steps": 100, "test_steps": 100}, {"rewards.r1": axis, "rewards.r3": axis}),
             "name": name}
+
+
+def chromium():
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    options = webdriver.ChromeOptions()
+    options.binary_location = "/usr/bin/chromium"
+    for arg in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=1280,800",
+                "--enable-unsafe-swiftshader"):
+        options.add_argument(arg)
+    return webdriver.Chrome(service=Service("/usr/bin/chromedriver"), options=options)
 
 
 def ready_seconds(driver, url: str) -> float:
@@ -67,7 +78,7 @@ def run(cluster: LocalCluster, points: int, workers: int) -> None:
     wall, _, n = span(cluster.db, quiet)
     print(f"throughput, no dashboard: {n} jobs, {workers} workers: {wall:.2f} s -> {n / wall:.0f} jobs/s")
 
-    dashboard, url = start_dashboard(*cluster.connect_args)
+    _, url = cluster.start_dashboard()
     driver = chromium()
     try:
         first = ready_seconds(driver, f"{url}sweeps/{quiet}")
@@ -92,7 +103,6 @@ def run(cluster: LocalCluster, points: int, workers: int) -> None:
                   f"median {statistics.median(gaps):.3f} s")
     finally:
         driver.quit()
-        stop(dashboard)
 
 
 def main() -> None:

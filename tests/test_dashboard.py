@@ -16,6 +16,7 @@ import json
 import os
 import re
 import shutil
+import signal
 import socket
 import time
 import urllib.request
@@ -23,17 +24,18 @@ from pathlib import Path
 
 import pytest
 
-from tests.dashboard_helpers import CHROMEDRIVER, CHROMIUM, chromium, start_dashboard, stop
 from tests.service_helpers import Cluster, wsweep
 from wcore.job import Job, Result
 from wcore.ranking import ranked
 from wcore.report import format_w_listing
 from wsweep.cluster import wait_for
 
+CHROMIUM, CHROMEDRIVER = "/usr/bin/chromium", "/usr/bin/chromedriver"
 if not (shutil.which(CHROMIUM) and shutil.which(CHROMEDRIVER)):
     pytest.skip(f"needs Debian's Chromium ({CHROMIUM}, {CHROMEDRIVER}): apt-get install chromium chromium-driver",
                 allow_module_level=True)
-pytest.importorskip("selenium", reason="needs selenium (pip install -e '.[test]')")
+webdriver = pytest.importorskip("selenium.webdriver", reason="needs selenium (pip install -e '.[test]')")
+from selenium.webdriver.chrome.service import Service  # noqa: E402
 from selenium.webdriver.common.action_chains import ActionChains  # noqa: E402
 from selenium.webdriver.common.by import By  # noqa: E402
 from selenium.webdriver.support.ui import Select  # noqa: E402
@@ -73,15 +75,21 @@ def service(tmp_path_factory):
     cluster.start_coordinator()
     long = cluster.submit(LONG, "long.yaml")
     grid = cluster.submit(GRID, "grid.yaml")
-    dashboard, url = start_dashboard(*cluster.connect_args)
+    _, url = cluster.start_dashboard()
     yield cluster, url, grid, long
-    stop(dashboard)
     cluster.close()
 
 
 @pytest.fixture(scope="module")
 def browser():
-    driver = chromium()
+    """Headless Chromium at 1280 x 800, keeping the console log."""
+    options = webdriver.ChromeOptions()
+    options.binary_location = CHROMIUM
+    for arg in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=1280,800",
+                "--enable-unsafe-swiftshader"):  # WebGL (parallel coordinates) in software, without a warning
+        options.add_argument(arg)
+    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
     yield driver
     driver.quit()
 
@@ -301,13 +309,11 @@ def test_pages_fit_a_narrow_window(service, browser):
 def test_the_store_file_serves_the_same_documents(service):
     cluster, url, grid, _ = service
     cluster.wait_done(grid, 180)
-    dashboard, local = start_dashboard("--db", cluster.db)
-    try:
-        assert get_json(f"{local}api/sweeps/{grid}/results") == get_json(f"{url}api/sweeps/{grid}/results")
-        job_id = get_json(f"{local}api/sweeps/{grid}/results")["columns"]["job_id"][0]
-        assert get_json(f"{local}api/results/{job_id}") == get_json(f"{url}api/results/{job_id}")
-    finally:
-        stop(dashboard)
+    dashboard, local = cluster.start_dashboard("--db", cluster.db)
+    assert get_json(f"{local}api/sweeps/{grid}/results") == get_json(f"{url}api/sweeps/{grid}/results")
+    job_id = get_json(f"{local}api/sweeps/{grid}/results")["columns"]["job_id"][0]
+    assert get_json(f"{local}api/results/{job_id}") == get_json(f"{url}api/results/{job_id}")
+    cluster.kill(dashboard, signal.SIGTERM)
 
 
 @pytest.mark.parametrize(("args", "flag"), [

@@ -1,4 +1,5 @@
-"""A whole service on one machine: a coordinator and worker processes on a free loopback port.
+"""A whole service on one machine: a coordinator and worker processes on a free loopback port
+(and, for its tests and benchmark, the dashboard).
 
 ``wsweep run``, the benchmarks and the tests all start their clusters here, so
 all three exercise the distributed code path itself: each part is a real
@@ -66,6 +67,7 @@ class LocalCluster:
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.coordinator: subprocess.Popen | None = None
         self.workers: list[subprocess.Popen] = []
+        self.dashboards: list[subprocess.Popen] = []
         self.session: zenoh.Session | None = None
         self.service: RemoteService | None = None
 
@@ -122,6 +124,24 @@ class LocalCluster:
         self.workers.append(worker)
         return worker
 
+    def start_dashboard(self, *source: str) -> tuple[subprocess.Popen, str]:
+        """Start ``wsweep dashboard`` on a free port, on this coordinator (or on ``source``, e.g.
+        ``--db FILE``); returns the process and the URL it printed."""
+        args = [sys.executable, "-m", "wsweep", "dashboard", *(source or self.connect_args), "--listen", "127.0.0.1:0"]
+        if self.log_dir is None:
+            proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True, cwd=self.cwd, start_new_session=True)
+        else:
+            with open(self.log_dir / f"dashboard{len(self.dashboards)}.log", "ab") as err:
+                proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=err, text=True, cwd=self.cwd,
+                                        start_new_session=True)
+        self.dashboards.append(proc)
+        line = proc.stdout.readline()  # the URL line, or nothing if it exits (why: in its log)
+        if not line.startswith("wsweep dashboard: http://"):
+            self.kill(proc)
+            raise RuntimeError(f"the dashboard did not start (it printed {line!r})"
+                               + (f":\n{self.logs()}" if self.log_dir else ""))
+        return proc, line.split()[2]
+
     def kill(self, proc: subprocess.Popen, sig: int = signal.SIGKILL) -> None:
         """Send ``sig`` to the process and its children, and wait for it."""
         if proc.poll() is None:
@@ -161,7 +181,7 @@ class LocalCluster:
 
     def close(self) -> None:
         """Kill whatever still runs and close the client session."""
-        for proc in [*self.workers, *([self.coordinator] if self.coordinator else [])]:
+        for proc in [*self.dashboards, *self.workers, *([self.coordinator] if self.coordinator else [])]:
             self.kill(proc)
         if self.session is not None:
             self.session.close()

@@ -59,8 +59,9 @@ def status_view(status: dict[str, Any], rates: Rates, now: float | None = None) 
     for s in status["sweeps"]:
         c = s["counts"]
         ended = c["done"] + c["failed"]
-        # A GA's total grows as generations are bred; what is known is at least what is queued.
-        total = max(s["total"], ended + c["queued"] + c["leased"]) if s["kind"] == "ga" else s["total"]
+        total = s["total"]
+        if s["kind"] == "ga" and s["state"] != "running":
+            total = ended  # a GA's total is an upper bound: genomes met before are not evaluated again
         rate = rates.update(s["id"], ended, now) if s["state"] == "running" else None
         eta = (s["total"] - ended) / rate if rate and s["kind"] != "ga" else None
         view = {k: v for k, v in s.items() if k != "failed_jobs"}
