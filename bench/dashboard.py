@@ -6,10 +6,11 @@
   browser compiles plotly.js, the coordinator builds the results document) and again;
   and until the plots below (heat map, parallel coordinates, main effects, drawn when
   scrolled to) are drawn too;
-- the interval between the live status events a page receives while a sweep runs;
 - the coordinator's throughput on a 10 000-job grid of tiny jobs with no dashboard,
-  and again with the dashboard open on that sweep's page (which asks for the growing
-  results document again as they come in).
+  with the dashboard sending live status to a listener (one status request a second),
+  and with a browser (on the same 2 cores) showing that sweep's page live (which also
+  asks for the growing results document as they come in);
+- the interval between the live status events while a sweep runs.
 
 A real coordinator, 2 worker processes and ``wsweep dashboard --connect`` over Zenoh
 on 127.0.0.1, as the tests run them.
@@ -21,7 +22,9 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import threading
 import time
+import urllib.request
 
 from bench.service import machine, span, tiny_grid, with_cluster
 from wsweep.cluster import LocalCluster, wait_for
@@ -72,35 +75,53 @@ def below_seconds(driver) -> float:
     return time.monotonic() - started
 
 
+def listen(url: str, times: list[float], until: threading.Event) -> None:
+    """Record when each status event arrives, until ``until`` is set (then at the next event)."""
+    with urllib.request.urlopen(f"{url}api/events", timeout=60) as stream:
+        while not until.is_set():
+            if stream.readline().startswith(b"event: status"):
+                times.append(time.monotonic())
+
+
+def throughput(cluster: LocalCluster, points: int, name: str) -> float:
+    """Jobs per second through the service for a grid of tiny jobs submitted now."""
+    sweep_id = cluster.submit(grid(points, name))
+    return watched_throughput(cluster, sweep_id)
+
+
+def watched_throughput(cluster: LocalCluster, sweep_id: int) -> float:
+    cluster.wait_done(sweep_id, timeout=900)
+    wall, _, n = span(cluster.db, sweep_id)
+    return n / wall
+
+
 def run(cluster: LocalCluster, points: int, workers: int) -> None:
-    quiet = cluster.submit(grid(points, "no-dashboard"))
-    cluster.wait_done(quiet, timeout=900)
-    wall, _, n = span(cluster.db, quiet)
-    print(f"throughput, no dashboard: {n} jobs, {workers} workers: {wall:.2f} s -> {n / wall:.0f} jobs/s")
+    alone = throughput(cluster, points, "no-dashboard")
+    print(f"throughput, {points} jobs on {workers} workers, no dashboard: {alone:.0f} jobs/s")
 
     _, url = cluster.start_dashboard()
+    events: list[float] = []
+    done = threading.Event()
+    threading.Thread(target=listen, args=(url, events, done), daemon=True).start()
+    listened = throughput(cluster, points, "status-listener")
+    done.set()
+    gaps = [b - a for a, b in zip(events, events[1:])]
+    print(f"throughput with the dashboard sending live status to a listener: {listened:.0f} jobs/s; "
+          f"{len(events)} status events, interval min {min(gaps):.3f} s, median {statistics.median(gaps):.3f} s")
+
     driver = chromium()
     try:
-        first = ready_seconds(driver, f"{url}sweeps/{quiet}")
+        first = ready_seconds(driver, f"{url}sweeps/1")
         table = mark_seconds(driver, "wsweep-table")
-        again = [ready_seconds(driver, f"{url}sweeps/{quiet}") for _ in range(3)]
+        again = [ready_seconds(driver, f"{url}sweeps/1") for _ in range(3)]
         below = below_seconds(driver)
-        print(f"sweep page of {n} results ready in the browser (table, F against P): {first:.2f} s the first time "
-              f"(the table alone {table:.2f} s), then {', '.join(f'{s:.2f}' for s in again)} s; the plots below "
-              f"it drawn {below:.2f} s after a scroll to them")
-
-        watched = cluster.submit(grid(points, "with-dashboard"))
+        print(f"sweep page of {points} results ready in the browser (table, F against P): {first:.2f} s the first "
+              f"time (the table alone {table:.2f} s), then {', '.join(f'{s:.2f}' for s in again)} s; the plots "
+              f"below it drawn {below:.2f} s after a scroll to them")
+        watched = cluster.submit(grid(points, "page-open"))
         driver.get(f"{url}sweeps/{watched}")  # its page, live: the results asked again as they come in
-        driver.execute_script("""window.events = [];
-            new EventSource('/api/events').addEventListener('status', () => window.events.push(performance.now()));""")
-        cluster.wait_done(watched, timeout=900)
-        wall, _, n = span(cluster.db, watched)
-        print(f"throughput, dashboard open on the sweep's page: {n} jobs: {wall:.2f} s -> {n / wall:.0f} jobs/s")
-        events = driver.execute_script("return window.events")
-        gaps = [(b - a) / 1000 for a, b in zip(events, events[1:])]
-        if gaps:
-            print(f"live status events while it ran: {len(events)}, interval min {min(gaps):.3f} s, "
-                  f"median {statistics.median(gaps):.3f} s")
+        print(f"throughput with a browser on this machine showing the sweep's page live: "
+              f"{watched_throughput(cluster, watched):.0f} jobs/s")
     finally:
         driver.quit()
 

@@ -213,6 +213,7 @@ def test_the_grid_page_ranks_filters_and_plots_as_the_results_document(service, 
     assert heat == [[expected[(r3, r1)] for r1 in (0.1, 0.4, 0.7, 0.9)] for r3 in (0.1, 0.5, 0.9)]
     assert browser.find_elements(By.CSS_SELECTOR, "#parcoords .parcoords")
     assert browser.execute_script("return document.getElementById('effects').data[0].x.length") == 3
+    browser.find_element(By.CSS_SELECTOR, "[data-rank='F']").click()
     screenshot(browser, "dashboard-sweep", full=True)
 
 

@@ -63,11 +63,10 @@ PLOTLY_JS = resources.files("plotly") / "package_data" / "plotly.min.js"
 PLOTLY_URL = f"/static/plotly-{version('plotly')}.min.js"
 
 
-def create_app(source: Source, every: float = 1.0) -> Starlette:
-    """The dashboard over ``source``; status events at most once per ``every`` seconds."""
+def create_app(source: Source, live: Live) -> Starlette:
+    """The dashboard over ``source``, its status events from ``live``."""
     templates = Jinja2Templates(env=jinja2.Environment(
         loader=jinja2.PackageLoader("wsweep.dashboard", "templates"), autoescape=True))
-    live = Live(source, every)
     traces = Traces()
 
     def page(name: str, **context: Any) -> Any:
@@ -179,7 +178,7 @@ class Traces:
     async def get(self, job_id: int, steps: int, job: dict[str, Any]) -> dict[str, Any]:
         key = (job_id, steps)
         future = self._kept.get(key)
-        if future is None or (future.done() and future.exception() is not None):
+        if future is None or (future.done() and (future.cancelled() or future.exception() is not None)):
             future = asyncio.get_running_loop().run_in_executor(self._pool, trace_view, job, steps)
             self._kept[key] = future
         self._kept.move_to_end(key)
@@ -191,8 +190,22 @@ class Traces:
         self._pool.shutdown(wait=False, cancel_futures=True)
 
 
+class _Server(uvicorn.Server):
+    """uvicorn's server, which on Ctrl-C or SIGTERM first ends the pages' event streams: they would
+    otherwise hold the graceful shutdown until its timeout, and be cut."""
+
+    def __init__(self, config: uvicorn.Config, live: Live):
+        super().__init__(config)
+        self.live = live
+
+    def handle_exit(self, sig: int, frame: Any) -> None:
+        self.live.close()
+        super().handle_exit(sig, frame)
+
+
 def serve(source: Source, sock: socket.socket, every: float = 1.0) -> None:
-    """Serve the dashboard on a bound, listening socket until interrupted."""
-    config = uvicorn.Config(create_app(source, every), log_level="warning", timeout_graceful_shutdown=1,
+    """Serve the dashboard on a bound, listening socket until interrupted; status events at most every ``every`` s."""
+    live = Live(source, every)
+    config = uvicorn.Config(create_app(source, live), log_level="warning", timeout_graceful_shutdown=5,
                             lifespan="on")
-    uvicorn.Server(config).run(sockets=[sock])
+    _Server(config, live).run(sockets=[sock])

@@ -91,11 +91,13 @@ class Live:
         self.clock = clock
         self.rates = Rates()
         self.latest: str | None = None
-        self._listeners: set[asyncio.Queue[str]] = set()
+        self._listeners: set[asyncio.Queue[str | None]] = set()
         self._listening = asyncio.Event()
+        self._loop: asyncio.AbstractEventLoop | None = None
 
     async def poll(self) -> None:
         """Run until cancelled: one status request per ``every`` seconds while anyone listens."""
+        self._loop = asyncio.get_running_loop()
         while True:
             if not self._listeners:
                 self.latest = None  # stale by the time someone comes back
@@ -114,7 +116,12 @@ class Live:
             return json.dumps({"error": str(exc)})
         return json.dumps(status_view(status, self.rates, self.clock()))
 
-    def _publish(self, payload: str) -> None:
+    def close(self) -> None:
+        """End every listener's stream (so the server can stop without cutting them); from any thread."""
+        if self._loop is not None:
+            self._loop.call_soon_threadsafe(self._publish, None)
+
+    def _publish(self, payload: str | None) -> None:
         self.latest = payload
         for queue in self._listeners:
             if queue.full():
@@ -123,7 +130,7 @@ class Live:
 
     async def events(self) -> AsyncIterator[str]:
         """One listener's stream: the newest status view as SSE ``status`` events, at most one per ``every`` s."""
-        queue: asyncio.Queue[str] = asyncio.Queue(maxsize=1)
+        queue: asyncio.Queue[str | None] = asyncio.Queue(maxsize=1)
         self._listeners.add(queue)
         self._listening.set()
         sent = -self.every
@@ -138,9 +145,11 @@ class Live:
                     yield ": keep-alive\n\n"
                     continue
                 early = sent + self.every - self.clock()
-                if early > 0:  # came sooner than a second after the last one: send the newest when it is time
+                if payload is not None and early > 0:  # sooner than a second after the last: the newest, in time
                     await asyncio.sleep(early)
                     payload = queue.get_nowait() if not queue.empty() else payload
+                if payload is None:  # closed
+                    return
                 yield _event(payload)
                 sent = self.clock()
         finally:

@@ -10,14 +10,18 @@ const CONFIG = { responsive: true, displayModeBar: false }; // drag to zoom, dou
 const MARGIN = { l: 55, r: 20, t: 10, b: 45 };
 
 let view = null; // the results view now shown
-// plotly.js (4.6 MB to compile) loads while the results are fetched; the tables do not wait for it.
-let plotting = false;
-const plotly = new Promise((resolve, reject) => {
-  const script = el("script", { src: root.dataset.plotly });
-  script.onload = () => { plotting = true; resolve(); };
-  script.onerror = () => reject(new Error(`cannot load ${root.dataset.plotly}`));
-  document.head.append(script);
-});
+// plotly.js (4.6 MB, downloaded from the start: the page preloads it) is compiled once the tables are
+// drawn: they do not wait for it.
+let plotting = false, plotly = null;
+function loadPlotly() {
+  plotly ??= new Promise((resolve, reject) => {
+    const script = el("script", { src: root.dataset.plotly });
+    script.onload = () => { plotting = true; resolve(); };
+    script.onerror = () => reject(new Error(`cannot load ${root.dataset.plotly}`));
+    document.head.append(script);
+  });
+  return plotly;
+}
 const state = { sort: "rank_F", descending: false, filters: {}, page: 0, heat: null, generation: null };
 
 // ---- loading, live ---------------------------------------------------------------------------------------
@@ -37,7 +41,7 @@ async function load() {
     fetched = { ended: c.done + c.failed, state: view.sweep.state };
     render();
     if (!plotting) {
-      await plotly;
+      await loadPlotly();
       render();
     }
   } catch (error) {
@@ -123,8 +127,8 @@ function columnsOfTable() {
     { key: "F", label: "F", title: "food delivered, mean ± sd over seeds", first: true },
     { key: "P", label: "P", title: "predator encounters, mean ± sd over seeds" },
     { key: "fitness", label: "fitness", title: "C_F·F − C_P·P", first: true },
-    { key: "split", label: view.agents.join("-"), title: "ownership split" },
-    { key: "n", label: "seeds" },
+    { key: "split", label: "split", title: `ownership split, ${view.agents.join("-")}` },
+    { key: "n", label: "n", title: "seeds (replicates) of the point" },
     { key: "rank_F", label: "rank F", title: "place among the best foragers (highest F)" },
     { key: "rank_P", label: "rank P", title: "place among the best avoiders (lowest P, then highest F)" },
   ];
