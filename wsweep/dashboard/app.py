@@ -12,7 +12,6 @@ process so a long re-run never stalls the pages.
 ``/results/{job_id}``                  one result, its owner maps, W listing and replay
 ``/workers``                           the workers alive
 ``/api/events``                        server-sent ``status`` events, at most one a second
-``/api/status``                        the status view now
 ``/api/sweeps/{id}/results``           a sweep's results view
 ``/api/results/{job_id}``              a result's view
 ``/api/results/{job_id}/job.json``     the stored job document, as a download
@@ -27,7 +26,7 @@ import json
 import multiprocessing
 import socket
 from collections import OrderedDict
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Awaitable, Callable
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import asynccontextmanager
 from importlib import resources
@@ -49,7 +48,7 @@ from starlette.templating import Jinja2Templates
 from wcore.validate import JobError
 from wsweep.client import ServiceError
 from wsweep.dashboard.source import Live, Source
-from wsweep.dashboard.views import result_view, results_view, status_view, trace_view
+from wsweep.dashboard.views import result_view, results_view, trace_view
 
 #: Test steps the replay re-runs unless the page asks for another number.
 REPLAY_STEPS = 200
@@ -69,19 +68,15 @@ def create_app(source: Source, live: Live) -> Starlette:
         loader=jinja2.PackageLoader("wsweep.dashboard", "templates"), autoescape=True))
     traces = Traces()
 
-    def page(name: str, **context: Any) -> Any:
+    def page(name: str, **context: Any) -> Callable[[Request], Awaitable[Response]]:
         async def endpoint(request: Request) -> Response:
-            values = {key: request.path_params[key] for key in request.path_params}
-            return templates.TemplateResponse(request, f"{name}.html",
-                                              {"page": name, "plotly": PLOTLY_URL, **context, **values})
+            return templates.TemplateResponse(request, f"{name}.html", {
+                "page": name, "plotly": PLOTLY_URL, **context, **request.path_params})
         return endpoint
 
     async def events(request: Request) -> Response:
         return StreamingResponse(live.events(), media_type="text/event-stream",
                                  headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
-
-    async def status(request: Request) -> Response:
-        return JSONResponse(status_view(await source.status(), live.rates))
 
     async def results(request: Request) -> Response:
         return JSONResponse(results_view(await source.results(request.path_params["sweep_id"])))
@@ -124,7 +119,6 @@ def create_app(source: Source, live: Live) -> Starlette:
             # are kept by the browser, and compressing plotly.js costs more than sending it on a LAN.
             Mount("/api", middleware=[Middleware(GZipMiddleware, minimum_size=2048)], routes=[
                 Route("/events", events),
-                Route("/status", status),
                 Route("/sweeps/{sweep_id:int}/results", results),
                 Route("/results/{job_id:int}", result),
                 Route("/results/{job_id:int}/job.json", job_json),

@@ -25,6 +25,7 @@ from concurrent.futures import ThreadPoolExecutor
 from contextlib import AbstractContextManager, ExitStack
 from typing import Any
 
+from coordinator.lifecycle import SweepState
 from wcore.validate import JobError
 from wsweep.client import ServiceError
 from wsweep.dashboard.views import Rates, status_view
@@ -72,11 +73,11 @@ class Source:
     async def results(self, sweep_id: int) -> dict[str, Any]:
         kept = self._results.get(sweep_id)
         now = time.monotonic()
-        if kept is not None and (kept[1]["sweep"]["state"] != "running" or now - kept[0] < RESULTS_TTL):
+        if kept is not None and (kept[1]["sweep"]["state"] != SweepState.RUNNING or now - kept[0] < RESULTS_TTL):
             return kept[1]
         report = await self._ask("results", sweep_id)
         self._results[sweep_id] = (now, report)
-        finished = [k for k, (_, r) in self._results.items() if r["sweep"]["state"] != "running"]
+        finished = [k for k, (_, r) in self._results.items() if r["sweep"]["state"] != SweepState.RUNNING]
         for key in finished[:-RESULTS_KEPT]:
             del self._results[key]
         return report

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from coordinator.lifecycle import SweepState
 from wcore.job import Job, Result
 from wcore.ranking import ranked
 from wcore.report import format_summary, format_w_listing
@@ -60,9 +61,9 @@ def status_view(status: dict[str, Any], rates: Rates, now: float | None = None) 
         c = s["counts"]
         ended = c["done"] + c["failed"]
         total = s["total"]
-        if s["kind"] == "ga" and s["state"] != "running":
+        if s["kind"] == "ga" and s["state"] != SweepState.RUNNING:
             total = ended  # a GA's total is an upper bound: genomes met before are not evaluated again
-        rate = rates.update(s["id"], ended, now) if s["state"] == "running" else None
+        rate = rates.update(s["id"], ended, now) if s["state"] == SweepState.RUNNING else None
         eta = (s["total"] - ended) / rate if rate and s["kind"] != "ga" else None
         view = {k: v for k, v in s.items() if k != "failed_jobs"}
         sweeps.append({**view, "ended": ended, "total": total, "rate": rate, "eta": eta})
