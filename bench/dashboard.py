@@ -8,8 +8,8 @@
   scrolled to) are drawn too;
 - the coordinator's throughput on a 10 000-job grid of tiny jobs with no dashboard,
   with the dashboard sending live status to a listener (one status request a second),
-  and with a browser (on the same 2 cores) showing that sweep's page live (which also
-  asks for the growing results document as they come in);
+  with a browser (on the same 2 cores) showing that sweep's page live (which also asks
+  for the growing results document as they come in), and with no dashboard again;
 - the interval between the live status events while a sweep runs.
 
 A real coordinator, 2 worker processes and ``wsweep dashboard --connect`` over Zenoh
@@ -21,6 +21,7 @@ on 127.0.0.1, as the tests run them.
 from __future__ import annotations
 
 import argparse
+import signal
 import statistics
 import threading
 import time
@@ -99,7 +100,7 @@ def run(cluster: LocalCluster, points: int, workers: int) -> None:
     alone = throughput(cluster, points, "no-dashboard")
     print(f"throughput, {points} jobs on {workers} workers, no dashboard: {alone:.0f} jobs/s")
 
-    _, url = cluster.start_dashboard()
+    dashboard, url = cluster.start_dashboard()
     events: list[float] = []
     done = threading.Event()
     threading.Thread(target=listen, args=(url, events, done), daemon=True).start()
@@ -124,6 +125,8 @@ def run(cluster: LocalCluster, points: int, workers: int) -> None:
               f"{watched_throughput(cluster, watched):.0f} jobs/s")
     finally:
         driver.quit()
+    cluster.kill(dashboard, signal.SIGTERM)
+    print(f"throughput with no dashboard again: {throughput(cluster, points, 'no-dashboard-again'):.0f} jobs/s")
 
 
 def main() -> None:
