@@ -25,6 +25,7 @@ from pathlib import Path
 import pytest
 
 from tests.service_helpers import Cluster, wsweep
+from tests.test_trust import OpenCluster
 from wcore.job import Job, Result
 from wcore.ranking import ranked
 from wcore.report import format_w_listing
@@ -315,6 +316,24 @@ def test_the_store_file_serves_the_same_documents(service):
     job_id = get_json(f"{local}api/sweeps/{grid}/results")["columns"]["job_id"][0]
     assert get_json(f"{local}api/results/{job_id}") == get_json(f"{url}api/results/{job_id}")
     cluster.kill(dashboard, signal.SIGTERM)
+
+
+@pytest.mark.cluster
+def test_with_a_secure_coordinator_the_user_role_file_is_enough(tmp_path):
+    cluster = OpenCluster(tmp_path)  # listening beyond loopback: role credentials and access control
+    try:
+        cluster.start_coordinator()
+        sweep = cluster.submit(GRID)
+        _, url = cluster.start_dashboard(*cluster.role_args("user"))
+        assert get_json(f"{url}api/sweeps/{sweep}/results")["sweep"]["id"] == sweep
+        with urllib.request.urlopen(f"{url}api/events", timeout=30) as stream:
+            data = next(line for line in stream if line.startswith(b"data: "))
+        assert [s["id"] for s in json.loads(data[6:])["sweeps"]] == [sweep]
+        # The worker's credentials may not ask for status: refused at start, saying why.
+        proc = wsweep("dashboard", *cluster.role_args("worker"), "--listen", "127.0.0.1:0", timeout=90)
+        assert proc.returncode == 1 and "no coordinator answered" in proc.stderr, proc.stderr
+    finally:
+        cluster.close()
 
 
 @pytest.mark.parametrize(("args", "flag"), [
