@@ -41,12 +41,14 @@ from selenium.webdriver.common.action_chains import ActionChains  # noqa: E402
 from selenium.webdriver.common.by import By  # noqa: E402
 from selenium.webdriver.support.ui import Select  # noqa: E402
 
-#: The grid the pages are checked on: 4 x 3 x 2 points, 2 seeds, jobs short enough to replay in a second.
+#: The grid the pages are checked on: 4 x 3 x 2 points, 2 seeds, jobs short enough to replay in a second;
+#: the worker fails both jobs of the point FAILING, at once (no retries).
 GRID = {
     "name": "dash-grid",
     "kind": "grid",
     "seed": 11,
     "replicates": 2,
+    "retries": 0,
     "world": {"size": 8, "food": 3},
     "training": {"q_steps": 30000, "w_steps": 30000, "test_steps": 2000},
     "rewards": {"r1": 0, "r2": 0, "r3": 0, "r4": 0, "r5": 0, "r6": 0},
@@ -66,6 +68,7 @@ GA = {
     "ga": {"population": 6, "generations": 3, "elites": 2, "seed": 5, "genes": {"r1": [0, 2], "r3": [0, 2]}},
 }
 N_POINTS = 4 * 3 * 2
+FAILING = {"rewards.r1": 0.9, "rewards.r3": 0.9, "rewards.r5": 0.2}
 N_LONG = 5 * 4 * 2
 
 
@@ -103,6 +106,17 @@ def no_console_errors(request):
         driver = request.getfixturevalue("browser")
         errors = [e for e in driver.get_log("browser") if e["level"] == "SEVERE"]
         assert not errors, f"errors in the browser console: {errors}"
+
+
+def start_worker(cluster: Cluster) -> None:
+    """The one worker (started once): it fails the jobs of the point FAILING, and runs the others."""
+    if cluster.workers:
+        return
+    fail_if = [("--fail-if", f"agents.{k}.rewards.{event}={FAILING[f'rewards.{r}']}")
+               for k, event, r in ((0, "picked_up_food", "r1"), (1, "arrived_at_nest", "r3"),
+                                   (2, "shook_off_predator", "r5"))]
+    cluster.workers.append(cluster.spawn(["--connect", cluster.endpoint, *(a for pair in fail_if for a in pair)],
+                                         "worker0.log", module="tests.raising_worker"))
 
 
 def screenshot(driver, name: str, full: bool = False) -> Path:
@@ -144,8 +158,9 @@ def test_the_sweeps_page_shows_progress_moving_live_while_a_sweep_runs(service, 
     bar = f"tr[data-sweep='{long}'] .bar"
     wait_for(lambda: browser.find_elements(By.CSS_SELECTOR, bar), 30, what="the sweep's row")
     browser.execute_script("""window.notReloaded = true; window.events = [];
-        new EventSource("/api/events").addEventListener("status", () => window.events.push(performance.now()));""")
-    cluster.start_worker()  # the sweep was waiting for a worker: now it starts
+        window.probe = new EventSource("/api/events");
+        window.probe.addEventListener("status", () => window.events.push(performance.now()));""")
+    start_worker(cluster)  # the sweeps were waiting for a worker: now they start
     seen = []
 
     def progress() -> bool:
@@ -159,7 +174,7 @@ def test_the_sweeps_page_shows_progress_moving_live_while_a_sweep_runs(service, 
     assert seen == sorted(seen), f"progress went back: {seen}"
     assert sum(0 < v < N_LONG for v in seen) >= 2, f"the bar did not move while the sweep ran: {seen}"
     assert browser.execute_script("return window.notReloaded === true"), "the page reloaded"
-    events = browser.execute_script("return window.events")
+    events = browser.execute_script("window.probe.close(); return window.events")
     gaps = [(b - a) / 1000 for a, b in zip(events, events[1:])]
     assert len(gaps) >= 2 and min(gaps) >= 0.95, f"status events not at most once a second: {gaps}"
     row = f"tr[data-sweep='{long}']"
@@ -171,6 +186,7 @@ def test_the_sweeps_page_shows_progress_moving_live_while_a_sweep_runs(service, 
 @pytest.mark.cluster
 def test_the_grid_page_ranks_filters_and_plots_as_the_results_document(service, browser):
     cluster, url, grid, _ = service
+    start_worker(cluster)
     cluster.wait_done(grid, 180)
     report = cluster.service.results(grid)
     open_page(browser, f"{url}sweeps/{grid}")
@@ -201,7 +217,8 @@ def test_the_grid_page_ranks_filters_and_plots_as_the_results_document(service, 
     Select(browser.find_element(By.CSS_SELECTOR, "#filters select[data-path='rewards.r1']")).select_by_value("")
     # The plots: one scatter point per point, a 4 x 3 heat map at r5 = a chosen value, parallel
     # coordinates, one main-effect bar per axis (those below the first screen drawn when scrolled to).
-    assert len(browser.find_elements(By.CSS_SELECTOR, "#scatter .scatterlayer .point")) == N_POINTS
+    assert len(report["rows"]) == N_POINTS - 1
+    assert len(browser.find_elements(By.CSS_SELECTOR, "#scatter .scatterlayer .point")) == N_POINTS - 1
     for plot in ("heat", "parcoords", "effects"):
         browser.execute_script(f"document.getElementById('{plot}').scrollIntoView()")
         wait_for(lambda p=plot: browser.execute_script(f"return document.getElementById('{p}').dataset.drawn"),
@@ -214,6 +231,10 @@ def test_the_grid_page_ranks_filters_and_plots_as_the_results_document(service, 
     assert heat == [[expected[(r3, r1)] for r1 in (0.1, 0.4, 0.7, 0.9)] for r3 in (0.1, 0.5, 0.9)]
     assert browser.find_elements(By.CSS_SELECTOR, "#parcoords .parcoords")
     assert browser.execute_script("return document.getElementById('effects').data[0].x.length") == 3
+    # The failed jobs, with their errors.
+    failed = browser.find_elements(By.CSS_SELECTOR, "#failed tbody tr")
+    assert len(failed) == 2 and all("PoisonedJobError: this job always fails" in row.text for row in failed)
+    assert all("r1=0.9 r3=0.9 r5=0.2" in row.text for row in failed)
     browser.find_element(By.CSS_SELECTOR, "[data-rank='F']").click()
     screenshot(browser, "dashboard-sweep", full=True)
 
@@ -221,6 +242,7 @@ def test_the_grid_page_ranks_filters_and_plots_as_the_results_document(service, 
 @pytest.mark.cluster
 def test_a_click_on_a_scatter_point_opens_its_result_and_the_replay_plays(service, browser):
     cluster, url, grid, _ = service
+    start_worker(cluster)
     cluster.wait_done(grid, 180)
     open_page(browser, f"{url}sweeps/{grid}")
     page_ready(browser)
@@ -266,6 +288,7 @@ def test_a_click_on_a_scatter_point_opens_its_result_and_the_replay_plays(servic
 @pytest.mark.cluster
 def test_the_ga_page_shows_generations_population_and_best(service, browser):
     cluster, url, grid, _ = service
+    start_worker(cluster)
     cluster.wait_done(grid, 180)
     ga = cluster.submit(GA, "ga.yaml")
     cluster.wait_done(ga, 120)
@@ -283,8 +306,8 @@ def test_the_ga_page_shows_generations_population_and_best(service, browser):
 @pytest.mark.cluster
 def test_the_workers_page_lists_the_workers_alive(service, browser):
     cluster, url, _, _ = service
-    names = cluster.service.status(None)["workers"]
-    assert names
+    start_worker(cluster)
+    names = wait_for(lambda: cluster.service.status(None)["workers"], 30, what="the worker")
     open_page(browser, f"{url}workers")
     wait_for(lambda: browser.find_elements(By.CSS_SELECTOR, "#workers li"), 15, what="the workers")
     assert [li.text for li in browser.find_elements(By.CSS_SELECTOR, "#workers li")] == names
@@ -293,6 +316,7 @@ def test_the_workers_page_lists_the_workers_alive(service, browser):
 @pytest.mark.cluster
 def test_pages_fit_a_narrow_window(service, browser):
     cluster, url, grid, _ = service
+    start_worker(cluster)
     cluster.wait_done(grid, 180)
     job_id = cluster.service.results(grid)["rows"][0]["job_ids"][0]
     browser.set_window_size(400, 800)
@@ -310,6 +334,7 @@ def test_pages_fit_a_narrow_window(service, browser):
 @pytest.mark.cluster
 def test_the_store_file_serves_the_same_documents(service):
     cluster, url, grid, _ = service
+    start_worker(cluster)
     cluster.wait_done(grid, 180)
     dashboard, local = cluster.start_dashboard("--db", cluster.db)
     assert get_json(f"{local}api/sweeps/{grid}/results") == get_json(f"{url}api/sweeps/{grid}/results")

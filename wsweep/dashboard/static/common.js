@@ -3,7 +3,15 @@
 const live = () => document.getElementById("live");
 
 // Calls onStatus with each status view the server pushes (server-sent events, at most one a second).
+// A page left for another closes its stream (a browser keeps few connections to one server, and may
+// keep the page for the back button); back on it, it listens again.
 export function subscribe(onStatus) {
+  let source = listen(onStatus);
+  window.addEventListener("pagehide", () => source.close());
+  window.addEventListener("pageshow", (event) => { if (event.persisted) source = listen(onStatus); });
+}
+
+function listen(onStatus) {
   const source = new EventSource("/api/events");
   source.addEventListener("status", (event) => {
     const status = JSON.parse(event.data);
