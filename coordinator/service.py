@@ -4,9 +4,11 @@ Zenoh delivers queries and liveliness changes on its own threads; the
 callbacks only put them in :attr:`Coordinator.inbox`.  One thread — the one
 that calls :meth:`Coordinator.serve` — takes them out one at a time, handles
 each against the store, replies and finishes the query.  So the store has one
-writer.  A lease, renewal or release is one transaction; a batch of outcomes
-is one transaction for the results it stores (a refused outcome is counted
-apart), and the reply is sent only after it commits.  Between messages the
+writer.  A lease, renewal or release is one transaction; result messages
+waiting together (up to :data:`GROUP_COMMIT`) are stored in one transaction,
+each message in a savepoint of its own, and each is answered only after that
+commits: one fsync serves them all, and nothing is acknowledged before it is
+durable.  Between messages the
 same thread ends lapsed leases and advances sweeps (:meth:`tick`).
 
 What the coordinator promises against faults and hostile peers:
@@ -37,6 +39,7 @@ import threading
 import time
 import traceback
 from collections.abc import Callable
+from types import ModuleType
 from typing import Any
 
 import zenoh
@@ -56,6 +59,8 @@ log = logging.getLogger("wsweep.coordinator")
 #: Zenoh clients retry a lost router every 1 to 4 s: after a start, a lease whose worker shows no
 #: liveliness token for this long lapses.
 RECONNECT_GRACE = 10.0
+#: Result messages waiting together are stored in one transaction, up to this many.
+GROUP_COMMIT = 32
 #: How soon a worker whose liveliness token is not seen yet should ask again for leases.
 UNSEEN_RETRY = 0.2
 
@@ -79,7 +84,7 @@ class Coordinator:
         self.inbox: queue.Queue = queue.Queue()  # (key, query or sample, arrival time)
         self.workers: set[str] = set()
         self.configs: dict[int, SweepConfig] = {}
-        self.shape_jobs: dict[int, tuple[Job, str | None]] = {}  # per sweep: see _job_of
+        self.shape_jobs: dict[tuple[int, str], tuple[Job, str | None]] = {}  # per sweep and method: see _job_of
         self.lock: CoordinatorLock | None = None
         self._grace_until: float | None = None  # until then, leases of workers not seen yet are kept
         self.stopping = threading.Event()
@@ -154,8 +159,19 @@ class Coordinator:
                 item = self.inbox.get(timeout=max(0.0, next_tick - self.clock()))
             except queue.Empty:
                 continue
-            if item is not None:
+            if item is not None and item[0] == p.KEY_RESULT:
+                self._dispatch_results([item, *self._take_waiting(p.KEY_RESULT, GROUP_COMMIT - 1)])
+            elif item is not None:
                 self._dispatch(item[0], item[1])
+
+    def _take_waiting(self, key: str, limit: int) -> list[tuple[str, Any, float]]:
+        """The messages on ``key`` waiting next in the inbox, in order, up to ``limit``."""
+        taken = []
+        with self.inbox.mutex:
+            waiting = self.inbox.queue
+            while waiting and len(taken) < limit and waiting[0] is not None and waiting[0][0] == key:
+                taken.append(waiting.popleft())
+        return taken
 
     def _drain(self) -> None:
         """Finish every query still waiting, so no querier hangs on a stopped coordinator."""
@@ -182,24 +198,47 @@ class Coordinator:
             self._survive_store_fault(self._liveliness_changed, item)
             return
         with item as query:  # the context manager finishes the query, whatever happens
-            try:
-                raw = query.payload.to_bytes() if query.payload is not None else None
-                request = p.REQUESTS[key].parse(p.decode(raw, key))
-                reply = self._handlers[key](request)
-            except (p.ProtocolError, JobError) as exc:
-                self._survive_store_fault(self.store.count, "rejected_messages")
-                log.warning("rejected %s: %.500s", key, exc)
-                query.reply_err(p.encode_error(str(exc)))
-                return
-            except (p.NotNowError, StoreError) as exc:  # not now: the sender tries again
-                log.info("deferred %s: %s", key, exc)
-                query.reply_err(p.encode_error(str(exc), retry=True))
-                return
-            except Exception as exc:  # a bug: tell the client, keep serving
-                log.error("error handling %s: %s", key, traceback.format_exc())
-                query.reply_err(p.encode_error(f"coordinator error: {exc}", retry=True))
-                return
-            query.reply(key, reply.encode() if isinstance(reply, p.Message) else p.encode(reply))
+            self._send(query, key, self._answer(key, query))
+
+    def _dispatch_results(self, items: list[tuple[str, Any, float]]) -> None:
+        """Result messages that wait together are stored in one transaction — one commit, one
+        fsync for all — and each is answered once that commits; then sweeps advance."""
+        try:
+            with self.store.transaction():
+                answers = [self._answer(p.KEY_RESULT, query) for _, query, _ in items]
+        except StoreError as exc:
+            log.info("deferred %d result message(s): %s", len(items), exc)
+            answers = [(False, p.encode_error(str(exc), retry=True))] * len(items)
+        for (_, query, _), answer in zip(items, answers):
+            with query:
+                self._send(query, p.KEY_RESULT, answer)
+        self._survive_store_fault(self._advance_sweeps)
+
+    @staticmethod
+    def _send(query: zenoh.Query, key: str, answer: tuple[bool, bytes]) -> None:
+        ok, payload = answer
+        if ok:
+            query.reply(key, payload)
+        else:
+            query.reply_err(payload)
+
+    def _answer(self, key: str, query: zenoh.Query) -> tuple[bool, bytes]:
+        """(True, the reply) or (False, the error reply) to one request; never raises."""
+        try:
+            raw = query.payload.to_bytes() if query.payload is not None else None
+            request = p.REQUESTS[key].parse(p.decode(raw, key))
+            reply = self._handlers[key](request)
+            return True, reply.encode() if isinstance(reply, p.Message) else p.encode(reply)
+        except (p.ProtocolError, JobError) as exc:
+            self._survive_store_fault(self.store.count, "rejected_messages")
+            log.warning("rejected %s: %.500s", key, exc)
+            return False, p.encode_error(str(exc))
+        except (p.NotNowError, StoreError) as exc:  # not now: the sender tries again
+            log.info("deferred %s: %s", key, exc)
+            return False, p.encode_error(str(exc), retry=True)
+        except Exception as exc:  # a bug: tell the client, keep serving
+            log.error("error handling %s: %s", key, traceback.format_exc())
+            return False, p.encode_error(f"coordinator error: {exc}", retry=True)
 
     def tick(self, now: float) -> None:
         """Periodic work: end leases past their deadline, advance and finish sweeps."""
@@ -223,15 +262,15 @@ class Coordinator:
         return lapsed
 
     def _advance_sweeps(self) -> None:
-        """Let each running sweep queue what comes next (a grid's next chunk, a GA's next generation).
+        """Let each running sweep queue what comes next (a grid's next chunk, a GA's next generation,
+        a study's next batch).
 
         A sweep whose config or driver raises is failed with the error; the others carry on.
         """
         for sweep in self.store.running_sweeps():
             try:
                 config = self._config(sweep)
-                driver = ga_driver if sweep["kind"] == "ga" else grid_driver
-                if driver.advance(self.store, sweep, config, self.clock()):
+                if driver(sweep["kind"]).advance(self.store, sweep, config, self.clock()):
                     self._wake()
             except StoreError:
                 raise  # the store, not the sweep: tried again at the next tick
@@ -302,7 +341,6 @@ class Coordinator:
                 answers.append(p.AckItem(outcome.job_id if outcome is not None else None, p.Ack.REJECTED, reason))
             else:
                 answers.append(p.AckItem(outcome.job_id, next(acks)))
-        self._advance_sweeps()
         return p.ResultReply(tuple(answers))
 
     def _check_outcome(self, raw: Any, k: int) -> tuple[p.Outcome | None, str]:
@@ -335,19 +373,20 @@ class Coordinator:
         return outcome, reason
 
     def _job_of(self, job_id: int) -> tuple[Job | None, str | None]:
-        """A job of the sweep of job ``job_id`` — what its result must fit — and the sweep's code
-        version; (None, None) if there is no such job.
+        """A job of the sweep and method of job ``job_id`` — what its result must fit — and the
+        sweep's code version; (None, None) if there is no such job.
 
         The jobs of a sweep differ in rewards, world, training or seed, never in
-        their agents' senses, so one parsed job per sweep serves every result.
+        their agents' senses, so one parsed job per sweep and action-selection
+        method (which sets the result's own tables and whether a state may be a
+        compromise) serves every result.
         """
-        sweep_id = self.store.job_sweep(job_id)
-        if sweep_id is None:
+        key = self.store.job_sweep_and_method(job_id)
+        if key is None:
             return None, None
-        if sweep_id not in self.shape_jobs:
-            self.shape_jobs[sweep_id] = (Job.from_dict(self.store.job_spec(job_id)),
-                                         self.store.sweep_code_version(sweep_id))
-        return self.shape_jobs[sweep_id]
+        if key not in self.shape_jobs:
+            self.shape_jobs[key] = (Job.from_dict(self.store.job_spec(job_id)), self.store.sweep_code_version(key[0]))
+        return self.shape_jobs[key]
 
     # -- user messages ------------------------------------------------------------
 
@@ -377,8 +416,16 @@ class Coordinator:
 
 def submit_sweep(store: Store, config: SweepConfig, source: str, now: float) -> int:
     """Store a validated sweep and its first jobs; returns its id."""
-    driver = ga_driver if config.kind == "ga" else grid_driver
-    return driver.start(store, config, source, now)
+    return driver(config.kind).start(store, config, source, now)
+
+
+def driver(kind: str) -> ModuleType:
+    """The module that runs sweeps of a kind (``start`` and ``advance``)."""
+    if kind == "optuna":
+        from coordinator import optuna_driver  # imports Optuna: only once a study runs
+
+        return optuna_driver
+    return ga_driver if kind == "ga" else grid_driver
 
 
 def _named_outcome(raw: Any) -> p.Outcome | None:

@@ -1,4 +1,4 @@
-"""The central store: sweeps, jobs, attempts, results and GA generations in SQLite.
+"""The central store: sweeps, jobs, attempts, results, GA generations and Optuna trials in SQLite.
 
 The store is the source of truth.  Every state change is one transaction
 (``BEGIN IMMEDIATE``), so a coordinator killed at any moment leaves either the
@@ -112,6 +112,19 @@ MIGRATIONS: tuple[str, ...] = (
     ALTER TABLE sweeps ADD COLUMN error TEXT;
     ALTER TABLE sweeps ADD COLUMN code_version TEXT;
     """,
+    """
+    -- Optuna sweeps: the study's trials in the order asked, from which the study is rebuilt (wcore.study.replay).
+    CREATE TABLE trials (
+        sweep_id    INTEGER NOT NULL REFERENCES sweeps(id),
+        number      INTEGER NOT NULL,       -- the trial's number in the study: the order it was asked in
+        batch       INTEGER NOT NULL,       -- the batch it was asked in, from 0
+        genome      TEXT NOT NULL,          -- JSON list, one value per gene
+        point       INTEGER NOT NULL,       -- the point evaluating it (equal genomes share one)
+        told        INTEGER NOT NULL DEFAULT 0,  -- 1 once the study was told its objective values
+        objective_values TEXT,              -- JSON list once told, NULL before, or if its jobs all failed
+        PRIMARY KEY (sweep_id, number)
+    );
+    """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 
@@ -149,6 +162,7 @@ class Store:
         if not exists and not create:
             raise StoreError(f"no store at {path!r} (a coordinator creates it with --db {path})")
         self.db: sqlite3.Connection | None = None
+        self._depth = 0  # savepoints open inside the current transaction
         try:
             self.db = self._connect(readonly, timeout)
             # Nothing is written before the file is known to be a store this wsweep may change.
@@ -244,7 +258,15 @@ class Store:
 
     @contextmanager
     def transaction(self) -> Iterator[sqlite3.Connection]:
-        """One write transaction: all of the block's changes, or none of them."""
+        """One write transaction: all of the block's changes, or none of them.
+
+        Inside another transaction it is a savepoint: its changes are undone alone if the block
+        raises, and they are durable only when the outermost transaction commits (the
+        coordinator stores several result messages in one commit so).
+        """
+        if self.db.in_transaction:
+            yield from self._savepoint()
+            return
         try:
             self.db.execute("BEGIN IMMEDIATE")
         except sqlite3.OperationalError as exc:
@@ -258,6 +280,20 @@ class Store:
             if isinstance(exc, sqlite3.OperationalError):  # read-only, locked, disk full, I/O
                 raise StoreError(f"{self.path!r}: {_explain(exc)}") from None
             raise
+
+    def _savepoint(self) -> Iterator[sqlite3.Connection]:
+        self._depth += 1
+        name = f"nested{self._depth}"
+        self.db.execute(f"SAVEPOINT {name}")
+        try:
+            yield self.db
+            self.db.execute(f"RELEASE {name}")
+        except BaseException:
+            self.db.execute(f"ROLLBACK TO {name}")
+            self.db.execute(f"RELEASE {name}")
+            raise
+        finally:
+            self._depth -= 1
 
     # -- sweeps -----------------------------------------------------------------
 
@@ -433,43 +469,59 @@ class Store:
         to a network blip.  Anything else is counted and ignored.
         """
         now = time.time() if now is None else now
-        acks = []
+        acks: list[Ack] = []
+        stored: list[tuple[Outcome, int]] = []  # (outcome, sweep id)
         with self.transaction() as db:
+            found = self._attempts_of([o.lease for o in outcomes])
+            settled: dict[int, Ack] = {}  # jobs this batch already stored a result or an error for
             for outcome in outcomes:
-                lease, job_id = outcome.lease, outcome.job_id
-                attempt = db.execute("SELECT job_id, worker, outcome FROM attempts WHERE lease = ?",
-                                     (lease,)).fetchone()
-                job = db.execute("SELECT state, lease, sweep_id FROM jobs WHERE id = ?", (job_id,)).fetchone()
-                if attempt is None or job is None or attempt["job_id"] != job_id or attempt["worker"] != worker:
+                row = found.get(outcome.lease)
+                if row is None or row["job_id"] != outcome.job_id or row["worker"] != worker:
                     ack = Ack.REJECTED
-                elif job["state"] == JobState.DONE:
+                elif row["state"] == JobState.DONE or settled.get(outcome.job_id) is Ack.STORED:
                     ack = Ack.DUPLICATE
-                elif job["lease"] != lease and not (outcome.result is not None and job["lease"] is None
-                                                    and job["state"] in (JobState.QUEUED, JobState.FAILED)
-                                                    and attempt["outcome"] == AttemptState.LAPSED):
+                elif outcome.job_id in settled or (row["current"] != outcome.lease and not (
+                        outcome.result is not None and row["current"] is None
+                        and row["state"] in (JobState.QUEUED, JobState.FAILED)
+                        and row["outcome"] == AttemptState.LAPSED)):
                     ack = Ack.LATE  # an error; a result while another worker holds the job, or after a release
                 elif outcome.result is not None:  # under its lease, or late with no one else holding the job
-                    result = outcome.result
-                    db.execute(
-                        "INSERT INTO results (job_id, sweep_id, F, P, fitness, ownership, body, worker, stored)"
-                        " VALUES (?,?,?,?,?,?,?,?,?)",
-                        (job_id, job["sweep_id"], result["F"], result["P"], result["fitness"],
-                         json.dumps(result["ownership"]), json.dumps(result), worker, now),
-                    )
-                    db.execute(
-                        "UPDATE jobs SET state = ?, lease = NULL, deadline = NULL, error = NULL, updated = ?"
-                        " WHERE id = ?",
-                        (JobState.DONE, now, job_id),
-                    )
-                    self._end_attempt(lease, AttemptState.STORED, None, now)
+                    stored.append((outcome, row["sweep_id"]))
                     ack = Ack.STORED
                 else:
-                    self._fail_attempt(job_id, lease, AttemptState.ERROR, outcome.error, now)
+                    self._fail_attempt(outcome.job_id, outcome.lease, AttemptState.ERROR, outcome.error, now)
                     ack = Ack.RECORDED
-                if ack in (Ack.REJECTED, Ack.DUPLICATE, Ack.LATE):
-                    self._count(f"{ack.value}_outcomes")
+                if ack in (Ack.STORED, Ack.RECORDED):
+                    settled[outcome.job_id] = ack
                 acks.append(ack)
+            db.executemany(
+                "INSERT INTO results (job_id, sweep_id, F, P, fitness, ownership, body, worker, stored)"
+                " VALUES (?,?,?,?,?,?,?,?,?)",
+                [(o.job_id, sweep_id, o.result["F"], o.result["P"], o.result["fitness"],
+                  json.dumps(o.result["ownership"]), json.dumps(o.result, separators=(",", ":")), worker, now)
+                 for o, sweep_id in stored],
+            )
+            db.executemany("UPDATE jobs SET state = ?, lease = NULL, deadline = NULL, error = NULL, updated = ?"
+                           " WHERE id = ?", [(JobState.DONE, now, o.job_id) for o, _ in stored])
+            db.executemany("UPDATE attempts SET outcome = ?, error = NULL, ended = ? WHERE lease = ?",
+                           [(AttemptState.STORED, now, o.lease) for o, _ in stored])
+            for ack in (Ack.REJECTED, Ack.DUPLICATE, Ack.LATE):
+                if ack in acks:
+                    self._count(f"{ack.value}_outcomes", acks.count(ack))
         return acks
+
+    def _attempts_of(self, leases: list[str]) -> dict[str, dict[str, Any]]:
+        """(Inside a transaction.) Each known lease's attempt with its job's state, current lease and sweep."""
+        found: dict[str, dict[str, Any]] = {}
+        for k in range(0, len(leases), 500):  # SQLite's limit on bound parameters is far above a batch
+            chunk = leases[k:k + 500]
+            for row in self.db.execute(
+                "SELECT a.lease, a.job_id, a.worker, a.outcome, j.state, j.lease AS current, j.sweep_id"
+                f" FROM attempts a JOIN jobs j ON j.id = a.job_id WHERE a.lease IN ({','.join('?' * len(chunk))})",
+                chunk,
+            ):
+                found[row["lease"]] = dict(row)
+        return found
 
     def fail_refused(self, worker: str, refused: list[tuple[str, int, str]], now: float | None = None) -> None:
         """Outcomes refused for good, as ``(lease, job_id, reason)``: each fails its attempt with the
@@ -538,10 +590,12 @@ class Store:
             (sweep_id,),
         ).fetchall()
 
-    def job_sweep(self, job_id: int) -> int | None:
-        """The sweep a job belongs to, or None if there is no such job."""
-        row = self.db.execute("SELECT sweep_id FROM jobs WHERE id = ?", (job_id,)).fetchone()
-        return None if row is None else row[0]
+    def job_sweep_and_method(self, job_id: int) -> tuple[int, str] | None:
+        """The sweep a job belongs to and its action-selection method, or None if there is no such job."""
+        row = self.db.execute(
+            "SELECT sweep_id, json_extract(spec, '$.training.method') FROM jobs WHERE id = ?", (job_id,)
+        ).fetchone()
+        return None if row is None else (row[0], row[1])
 
     def job_spec(self, job_id: int) -> dict[str, Any]:
         """A job's spec (the wcore Job as plain data)."""
@@ -578,6 +632,57 @@ class Store:
             "UPDATE generations SET fitness = ?, best = ?, mean = ? WHERE sweep_id = ? AND generation = ?",
             (json.dumps(fitness), best, mean, sweep_id, generation),
         )
+
+    # -- Optuna trials ------------------------------------------------------------
+
+    def insert_trials(self, sweep_id: int, batch: int, first: int, genomes: list[list[float]],
+                      points: list[int]) -> None:
+        """Inside a transaction: a batch of trials just asked, numbered from ``first``, and their points."""
+        self.db.executemany(
+            "INSERT INTO trials (sweep_id, number, batch, genome, point) VALUES (?,?,?,?,?)",
+            ((sweep_id, first + k, batch, json.dumps(genome), point)
+             for k, (genome, point) in enumerate(zip(genomes, points, strict=True))),
+        )
+
+    def tell_trials(self, sweep_id: int, values: dict[int, list[float] | None]) -> None:
+        """Inside a transaction: trials (by number) told their objective values (None: failed)."""
+        self.db.executemany(
+            "UPDATE trials SET told = 1, objective_values = ? WHERE sweep_id = ? AND number = ?",
+            ((None if v is None else json.dumps(v), sweep_id, number) for number, v in values.items()),
+        )
+
+    def trials(self, sweep_id: int) -> list[sqlite3.Row]:
+        """A sweep's trials in the order asked: ``number, batch, genome, point, told, objective_values``."""
+        return self.db.execute(
+            "SELECT number, batch, genome, point, told, objective_values FROM trials WHERE sweep_id = ?"
+            " ORDER BY number", (sweep_id,)
+        ).fetchall()
+
+    def last_batch(self, sweep_id: int) -> list[sqlite3.Row]:
+        """The trials of a sweep's latest batch, in the order asked (the columns of :meth:`trials`)."""
+        return self.db.execute(
+            "SELECT number, batch, genome, point, told, objective_values FROM trials WHERE sweep_id = ?"
+            " AND batch = (SELECT MAX(batch) FROM trials WHERE sweep_id = ?) ORDER BY number", (sweep_id, sweep_id)
+        ).fetchall()
+
+    def trial_count(self, sweep_id: int) -> tuple[int, int]:
+        """How many trials a sweep's study has asked, and how many distinct genomes (points) they hold."""
+        return tuple(self.db.execute("SELECT COUNT(*), COUNT(DISTINCT point) FROM trials WHERE sweep_id = ?",
+                                     (sweep_id,)).fetchone())
+
+    def point_scores(self, sweep_id: int, points: list[int]) -> dict[int, list[tuple[float, float, float]]]:
+        """The stored ``(F, P, fitness)`` of each replicate of these points, in replicate order."""
+        marks = ",".join("?" * len(points))
+        scores: dict[int, list[tuple[float, float, float]]] = {}
+        for point, f, p, fitness in self.db.execute(
+            "SELECT j.point, r.F, r.P, r.fitness FROM results r JOIN jobs j ON j.id = r.job_id"
+            f" WHERE r.sweep_id = ? AND j.point IN ({marks}) ORDER BY j.point, j.replicate",
+            (sweep_id, *points),
+        ):
+            scores.setdefault(point, []).append((f, p, fitness))
+        return scores
+
+    # -- points -------------------------------------------------------------------
 
     def points_by_params(self, sweep_id: int) -> dict[str, int]:
         """Every point of a sweep so far, by its params JSON text."""
@@ -653,7 +758,7 @@ class Store:
     def snapshot(self) -> dict[str, list[tuple]]:
         """Every row of every table but the counters, in insertion order: to check that nothing changed."""
         return {table: [tuple(row) for row in self.db.execute(f"SELECT * FROM {table} ORDER BY rowid")]
-                for table in ("sweeps", "jobs", "attempts", "results", "generations")}
+                for table in ("sweeps", "jobs", "attempts", "results", "generations", "trials")}
 
 
 class CoordinatorLock:
