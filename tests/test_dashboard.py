@@ -67,6 +67,8 @@ GA = {
     "fitness": {"c_f": 10, "c_p": 1},
     "ga": {"population": 6, "generations": 3, "elites": 2, "seed": 5, "genes": {"r1": [0, 2], "r3": [0, 2]}},
 }
+STUDY = {**{key: value for key, value in GA.items() if key != "ga"}, "name": "dash-study", "kind": "optuna",
+         "optuna": {"genes": {"r1": [0, 2], "r3": [0, 2]}, "sampler": "tpe", "budget": 12, "batch": 4, "seed": 1}}
 N_POINTS = 4 * 3 * 2
 FAILING = {"rewards.r1": 0.9, "rewards.r3": 0.9, "rewards.r5": 0.2}
 N_LONG = 5 * 4 * 2
@@ -301,6 +303,23 @@ def test_the_ga_page_shows_generations_population_and_best(service, browser):
     assert browser.find_element(By.CSS_SELECTOR, "#best a").text == str(best["job_ids"][0])
     population = browser.execute_script("return document.getElementById('population').data[1].x.length")
     assert population == len(report["generations"][-1]["points"])
+
+
+@pytest.mark.cluster
+def test_an_optuna_study_shows_its_trials_best_so_far_and_ranking(service, browser):
+    cluster, url, _, _ = service
+    start_worker(cluster)
+    study = cluster.submit(STUDY, "study.yaml")
+    cluster.wait_done(study, 120)
+    open_page(browser, f"{url}sweeps/{study}")
+    page_ready(browser)
+    report = cluster.service.results(study)
+    best = browser.execute_script("return document.getElementById('study-best').data[1].y")
+    assert best == [t["best"] for t in report["study"]["best_so_far"]] and len(best) == 12
+    rows = browser.find_elements(By.CSS_SELECTOR, "#ranked tbody tr")
+    assert [int(r.find_elements(By.TAG_NAME, "td")[1].text) for r in rows] == \
+        [row["job_ids"][0] for row in ranked(report["rows"], "fitness")]
+    assert not browser.find_element(By.ID, "heat").is_displayed()  # no grid: no heat map
 
 
 @pytest.mark.cluster

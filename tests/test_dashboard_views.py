@@ -59,7 +59,7 @@ def test_results_view_ranks_as_the_paper_tables():
              "F": F, "F_sd": 0.0, "P": P, "P_sd": 0.0, "fitness": F - P, "fitness_sd": 0.0,
              "ownership": [50.0, 30.0, 20.0]}
             for k, (r1, F, P) in enumerate([(0.1, 2.0, 1.0), (0.3, 3.0, 2.0), (0.5, 3.0, 0.5), (0.7, 0.0, 0.0)])]
-    report = {"sweep": {}, "agents": ["food", "nest", "predator"], "varying": ["rewards.r1"],
+    report = {"sweep": {"kind": "grid"}, "agents": ["food", "nest", "predator"], "varying": ["rewards.r1"],
               "fitness_weights": {}, "rows": rows, "generations": [], "failed": []}
     view = results_view(report)
     columns = view["columns"]

@@ -2,7 +2,7 @@
 
 - :func:`status_view`: every sweep's state and counts with its rate and ETA (from
   :class:`Rates`), the workers alive;
-- :func:`results_view`: a sweep's results document in columns (one array per
+- :func:`results_view`: a sweep's results document (grid, GA or Optuna study) in columns (one array per
   column, small enough for 10 000 rows), each point's place in the paper's two
   rankings (:func:`wcore.ranking.ranked`, as ``wsweep results`` ranks), the
   levels of each varying axis and their main effects on F (:func:`main_effects`);
@@ -92,8 +92,10 @@ def results_view(report: dict[str, Any]) -> dict[str, Any]:
         "axes": [{"path": path, "name": path.rsplit(".", 1)[-1], "levels": levels(values[path])} for path in varying],
         "values": values,
         "columns": columns,
-        "main_effects": main_effects(values, columns["F"]),
+        # A grid's few values per axis; a GA's or a study's genes are continuous: each value its own level.
+        "main_effects": main_effects(values, columns["F"]) if report["sweep"]["kind"] == "grid" else [],
         "generations": report["generations"],
+        "study": report.get("study"),  # an Optuna sweep's trials and best so far
         "failed": report["failed"],
     }
 

@@ -80,7 +80,8 @@ export function progressText(sweep) {
 export function setBar(bar, sweep) {
   const fraction = sweep.total ? sweep.ended / sweep.total : 1;
   bar.firstElementChild.style.width = `${(100 * fraction).toFixed(1)}%`;
-  bar.classList.toggle("done", sweep.state !== "running");
+  bar.classList.toggle("done", sweep.state === "done");
+  bar.classList.toggle("failed", sweep.state === "failed");
   bar.setAttribute("role", "progressbar");
   bar.setAttribute("aria-valuenow", String(sweep.ended));
   bar.setAttribute("aria-valuemax", String(sweep.total));

@@ -10,6 +10,7 @@ const CONFIG = { responsive: true, displayModeBar: false }; // drag to zoom, dou
 const MARGIN = { l: 55, r: 20, t: 10, b: 45 };
 
 let view = null; // the results view now shown
+let rendered = false; // drawn once: the first render picks the ranking the sweep is for
 // plotly.js (4.6 MB, downloaded from the start: the page preloads it) is compiled once the tables are
 // drawn: they do not wait for it.
 let plotting = false, plotly = null;
@@ -67,7 +68,13 @@ function render() {
   const s = view.sweep;
   document.getElementById("title").textContent = `Sweep ${s.id} '${s.name}' (${s.kind})`;
   document.title = `Sweep ${s.id} ${s.name} · wsweep dashboard`;
+  if (s.error) showError(new Error(`the sweep failed: ${lastLine(s.error)}`));
+  if (!rendered) {
+    rendered = true;
+    if (s.kind !== "grid") state.sort = "rank_fitness"; // what a GA or a study searches for
+  }
   if (s.kind === "ga") renderGa(); else renderGrid();
+  if (s.kind === "optuna") renderStudy();
   renderFailed();
   if (!performance.getEntriesByName("wsweep-table").length) performance.mark("wsweep-table");
   if (plotting && !document.body.dataset.ready) {
@@ -97,6 +104,8 @@ function whenVisible(node, draw) {
 // ---- the grid: table --------------------------------------------------------------------------------------
 
 const axisValue = (path, i) => view.values[path][i];
+// An axis value as shown: a GA's or a study's genes to 4 significant digits, a grid's as they are.
+const shown = (v) => (typeof v === "number" && !Number.isInteger(v) ? String(Number(v.toPrecision(4))) : String(v));
 const levelIndex = (path) => new Map(view.axes.find((a) => a.path === path).levels.map((v, k) => [String(v), k]));
 
 function rowsShown() {
@@ -157,7 +166,7 @@ function renderTable() {
   const body = rows.slice(state.page * PAGE_SIZE, (state.page + 1) * PAGE_SIZE).map((i, k) => el("tr", {},
     el("td", {}, String(state.page * PAGE_SIZE + k + 1)),
     el("td", {}, el("a", { href: `/results/${col.job_id[i]}` }, String(col.job_id[i]))),
-    ...view.axes.map((a) => el("td", {}, String(axisValue(a.path, i)))),
+    ...view.axes.map((a) => el("td", {}, shown(axisValue(a.path, i)))),
     el("td", {}, meanSd(col.F[i], col.F_sd[i], col.n[i])),
     el("td", {}, meanSd(col.P[i], col.P_sd[i], col.n[i])),
     el("td", {}, meanSd(col.fitness[i], col.fitness_sd[i], col.n[i])),
@@ -209,7 +218,7 @@ function fillLevels(select, path, any) {
 
 function pointText(i) {
   const c = view.columns;
-  const rewards = view.axes.map((a) => `${a.name}=${axisValue(a.path, i)}`).join(" ");
+  const rewards = view.axes.map((a) => `${a.name}=${shown(axisValue(a.path, i))}`).join(" ");
   return `${rewards}<br>F ${meanSd(c.F[i], c.F_sd[i], c.n[i])}  P ${meanSd(c.P[i], c.P_sd[i], c.n[i])}` +
     `<br>split ${view.agents.join("-")} ${c.split[i]}<br>rank F ${c.rank_F[i]}, rank P ${c.rank_P[i]}` +
     ` · ${c.n[i]} seed(s) · result ${c.job_id[i]}`;
@@ -375,15 +384,42 @@ function renderGridParts() {
   renderParcoords(rows);
 }
 
+// A grid's table, scatter and parallel coordinates; an Optuna study's too. Filters, the heat map and the
+// main effects need a grid's few values per axis.
 function renderGrid() {
   document.getElementById("grid").hidden = false;
-  renderFilters();
+  const grid = view.sweep.kind === "grid";
+  if (grid) renderFilters();
   renderGridParts();
   if (!plotting) return;
+  for (const panel of document.querySelectorAll(".grid-only")) panel.hidden = !grid;
+  if (!grid) return;
   const heat = document.getElementById("heat").closest(".panel");
   heat.hidden = view.axes.length < 2;
   if (view.axes.length >= 2) { renderHeatControls(); renderHeat(); }
   renderEffects();
+}
+
+// ---- an Optuna study --------------------------------------------------------------------------------------
+
+function renderStudy() {
+  const study = view.study;
+  document.getElementById("study").hidden = false;
+  document.getElementById("study-note").textContent =
+    `${study.sampler} sampler, objectives ${study.objectives.join(", ")}: ` +
+    `${study.trials.filter((t) => t.told).length} of ${study.budget} trials told, in batches of ${study.batch}; ` +
+    `${study.front.length} genome(s) on the Pareto front.`;
+  const node = document.getElementById("study-best");
+  node.hidden = study.best_so_far.length === 0; // several objectives: no single best, the front instead
+  if (!plotting || node.hidden) return;
+  const trials = study.best_so_far;
+  Plotly.react(node, [
+    { type: "scatter", mode: "markers", name: "trial", x: trials.map((t) => t.trial), y: trials.map((t) => t.value),
+      marker: { color: OTHER, size: 6 } },
+    { type: "scatter", mode: "lines", name: "best so far", x: trials.map((t) => t.trial), y: trials.map((t) => t.best),
+      line: { color: FORAGER, shape: "hv" } },
+  ], { margin: MARGIN, uirevision: "keep", xaxis: { title: { text: "trial" } },
+    yaxis: { title: { text: study.objectives[0] } }, legend: { orientation: "h", y: 1.1 } }, CONFIG);
 }
 
 // ---- a GA -------------------------------------------------------------------------------------------------

@@ -1,5 +1,5 @@
 // The sweeps page: every sweep with its live progress.
-import { el, duration, progressText, setBar, subscribe } from "./common.js";
+import { el, duration, lastLine, progressText, setBar, subscribe } from "./common.js";
 
 const body = document.querySelector("#sweeps tbody");
 
@@ -10,7 +10,8 @@ function row(sweep) {
     el("td", {}, el("a", { href: `/sweeps/${sweep.id}` }, String(sweep.id))),
     el("td", { class: "text" }, el("a", { href: `/sweeps/${sweep.id}` }, sweep.name)),
     el("td", { class: "text" }, sweep.kind),
-    el("td", { class: "text" }, sweep.state),
+    el("td", { class: sweep.error ? "error-text" : "text", title: sweep.error },
+      sweep.error ? `${sweep.state}: ${lastLine(sweep.error)}` : sweep.state),
     el("td", { class: "text" }, bar, el("div", { class: "muted progress" }, progressText(sweep))),
     el("td", {}, sweep.rate === null ? "-" : sweep.rate.toFixed(1)),
     el("td", {}, sweep.kind === "ga" ? "-" : duration(sweep.eta)),
