@@ -1,4 +1,4 @@
-// One sweep: a grid's ranked table and plots, or a GA's generations and population; live while it runs.
+// One sweep: a grid's ranked table and plots, a GA's generations and population, an Optuna study's trials; live.
 import { el, getJSON, lastLine, meanSd, num, progressText, setBar, showError, subscribe } from "./common.js";
 
 const root = document.getElementById("sweep-page");
