@@ -11,18 +11,14 @@ const MARGIN = { l: 55, r: 20, t: 10, b: 45 };
 
 let view = null; // the results view now shown
 let rendered = false; // drawn once: the first render picks the ranking the sweep is for
-// plotly.js (4.6 MB, downloaded from the start: the page preloads it) is compiled once the tables are
-// drawn: they do not wait for it.
-let plotting = false, plotly = null;
-function loadPlotly() {
-  plotly ??= new Promise((resolve, reject) => {
-    const script = el("script", { src: root.dataset.plotly });
-    script.onload = () => { plotting = true; resolve(); };
-    script.onerror = () => reject(new Error(`cannot load ${root.dataset.plotly}`));
-    document.head.append(script);
-  });
-  return plotly;
-}
+// plotly.js (4.6 MB to compile) loads while the results are fetched; the tables do not wait for it.
+let plotting = false;
+const plotly = new Promise((resolve, reject) => {
+  const script = el("script", { src: root.dataset.plotly });
+  script.onload = () => { plotting = true; resolve(); };
+  script.onerror = () => reject(new Error(`cannot load ${root.dataset.plotly}`));
+  document.head.append(script);
+});
 const state = { sort: "rank_F", descending: false, filters: {}, page: 0, heat: null, generation: null };
 
 // ---- loading, live ---------------------------------------------------------------------------------------
@@ -42,7 +38,7 @@ async function load() {
     fetched = { ended: c.done + c.failed, state: view.sweep.state };
     render();
     if (!plotting) {
-      await loadPlotly();
+      await plotly;
       render();
     }
   } catch (error) {
