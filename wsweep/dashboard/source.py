@@ -134,7 +134,7 @@ class Live:
         queue: asyncio.Queue[str | None] = asyncio.Queue(maxsize=1)
         self._listeners.add(queue)
         self._listening.set()
-        sent = -self.every
+        sent: float | None = None  # when the last event went
         try:
             if self.latest is not None:
                 yield _event(self.latest)
@@ -145,7 +145,7 @@ class Live:
                 except TimeoutError:
                     yield ": keep-alive\n\n"
                     continue
-                early = sent + self.every - self.clock()
+                early = 0.0 if sent is None else sent + self.every - self.clock()
                 if payload is not None and early > 0:  # sooner than a second after the last: the newest, in time
                     await asyncio.sleep(early)
                     payload = queue.get_nowait() if not queue.empty() else payload
