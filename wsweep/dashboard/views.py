@@ -52,6 +52,10 @@ class Rates:
         then, before = samples[0]
         return (ended - before) / (now - then) if now > then else None
 
+    def forget(self, sweep_id: int) -> None:
+        """The sweep is no longer running: its samples go."""
+        self.samples.pop(sweep_id, None)
+
 
 def status_view(status: dict[str, Any], rates: Rates, now: float | None = None) -> dict[str, Any]:
     """The status document with each sweep's progress: ended/total, rate (jobs/s) and ETA (s)."""
@@ -63,7 +67,11 @@ def status_view(status: dict[str, Any], rates: Rates, now: float | None = None) 
         total = s["total"]
         if s["kind"] == "ga" and s["state"] != SweepState.RUNNING:
             total = ended  # a GA's total is an upper bound: genomes met before are not evaluated again
-        rate = rates.update(s["id"], ended, now) if s["state"] == SweepState.RUNNING else None
+        if s["state"] == SweepState.RUNNING:
+            rate = rates.update(s["id"], ended, now)
+        else:
+            rate = None
+            rates.forget(s["id"])
         eta = (s["total"] - ended) / rate if rate and s["kind"] != "ga" else None
         view = {k: v for k, v in s.items() if k != "failed_jobs"}
         sweeps.append({**view, "ended": ended, "total": total, "rate": rate, "eta": eta})
