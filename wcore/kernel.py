@@ -45,7 +45,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from wcore.job import METHOD_TABLES, METHODS, Job, table_shape
+from wcore.job import METHOD_TABLES, METHODS, Agent, Job, table_shape
 from wcore.rng import below, initial_state, uniform
 from wcore.wlearning import Outcome, agent_reward, best_q, global_rewards
 from wcore.world import (
@@ -139,9 +139,14 @@ def _wrap(d: int, size: int) -> int:
 def agent_tables(job: Job) -> KernelAgents:
     """Flatten the job's agents: W offsets, full-state maps (once per set of senses) and reward tables."""
     w_offset, state_map = sense_tables(job)
-    masks = range(1 << len(EVENTS))
-    reward_table = np.array([[agent_reward(a, m) for m in masks] for a in job.agents], dtype=np.float64)
+    reward_table = np.array([_reward_row(a) for a in job.agents], dtype=np.float64)
     return KernelAgents(len(job.agents), w_offset, state_map, reward_table)
+
+
+@functools.lru_cache(maxsize=4096)
+def _reward_row(agent: Agent) -> tuple[float, ...]:
+    """The agent's reward for each of the 32 event masks (agents are values: a job's replicates share it)."""
+    return tuple(agent_reward(agent, m) for m in range(1 << len(EVENTS)))
 
 
 def sense_tables(job: Job) -> tuple[np.ndarray, np.ndarray]:
