@@ -44,6 +44,10 @@ class ZenohOptions:
         settings = []
         if self.mode:
             settings.append(("mode", json.dumps(self.mode), "--mode"))
+        if self.mode == "router":
+            # A router (the coordinator) need not wait for scouting answers before it serves: its
+            # clients come to it. Zenoh's default waits 500 ms on every start.
+            settings.append(("scouting/delay", "0", "--mode router"))
         if self.connect:
             settings.append(("connect/endpoints", json.dumps(self.connect), "--connect"))
         if self.listen:
@@ -53,6 +57,10 @@ class ZenohOptions:
             settings.append(("scouting/multicast/enabled", "false", "--no-multicast-scouting"))
         if self.wait_for_router:
             settings.append(("connect/timeout_ms", "-1", "connect/timeout_ms"))
+            # Try again soon at first (a coordinator started alongside is up within a second),
+            # then back off to Zenoh's usual 4 s.
+            settings.append(("connect/retry", '{period_init_ms: 50, period_max_ms: 4000, period_increase_factor: 2}',
+                             "connect/retry"))
         for item in self.cfg:
             key, sep, value = item.partition(":")
             if not sep or not key:
