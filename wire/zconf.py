@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import zenoh
 
 from wcore.validate import JobError
+from wire.protocol import MAX_REQUEST_BYTES
 
 
 @dataclass
@@ -44,6 +45,12 @@ class ZenohOptions:
         settings = []
         if self.mode:
             settings.append(("mode", json.dumps(self.mode), "--mode"))
+        # wsweep's traffic is small requests and replies of at most MAX_REQUEST_BYTES: no shared
+        # memory (on loopback Zenoh would lock a 16 MiB pool per session in both processes, kept
+        # after the session ends), and no reassembly beyond twice a request (Zenoh's default: 1 GiB).
+        settings.append(("transport/shared_memory/enabled", "false", "transport/shared_memory/enabled"))
+        settings.append(("transport/link/rx/max_message_size", str(2 * MAX_REQUEST_BYTES),
+                         "transport/link/rx/max_message_size"))
         if self.mode == "router":
             # A router (the coordinator) need not wait for scouting answers before it serves: its
             # clients come to it. Zenoh's default waits 500 ms on every start.
