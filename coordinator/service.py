@@ -99,6 +99,7 @@ class Coordinator:
             p.KEY_STATUS: self._on_status,
             p.KEY_RESULTS: self._on_results,
             p.KEY_JOB: self._on_job,
+            p.KEY_MANAGE: self._on_manage,
         }
 
     def stop(self) -> None:
@@ -410,6 +411,21 @@ class Coordinator:
 
     def _on_results(self, request: p.ResultsRequest) -> dict[str, Any]:
         return sweep_report(self.store, self._sweep(request.sweep))
+
+    def _on_manage(self, request: p.ManageRequest) -> p.ManageReply:
+        """Cancel, pause, resume or retry a sweep: one transaction of the store each."""
+        sweep = self._sweep(request.sweep)
+        if request.action == "retry" and sweep["kind"] != "grid":
+            raise JobError("sweep", f"sweep {sweep['id']} is a {sweep['kind']} sweep: retry is for grids (its "
+                           "generations were bred from the jobs as they ended, failures included)")
+        transition = {"cancel": self.store.cancel_sweep, "pause": self.store.pause_sweep,
+                      "resume": self.store.resume_sweep, "retry": self.store.retry_sweep}[request.action]
+        jobs = transition(sweep["id"], self.clock())
+        if request.action in ("resume", "retry"):
+            self._wake()
+        state = self.store.sweep(sweep["id"])["state"]
+        log.info("sweep %d: %s (%d jobs): now %s", sweep["id"], request.action, jobs, state)
+        return p.ManageReply(sweep["id"], state, jobs)
 
     def _on_job(self, request: p.JobRequest) -> dict[str, Any]:
         return job_document(self.store, request.job_id)

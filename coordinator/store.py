@@ -25,6 +25,7 @@ from urllib.request import pathname2url
 
 import wcore
 from coordinator.lifecycle import AttemptState, JobState, SweepState
+from wcore.validate import JobError
 from wire.backoff import compute_backoff
 from wire.protocol import Ack, Outcome
 
@@ -130,6 +131,9 @@ SCHEMA_VERSION = len(MIGRATIONS)
 
 #: The states of a job not yet ended.
 OPEN = (JobState.QUEUED, JobState.LEASED)
+#: The state a job waits in when it goes back: paused if its sweep is paused, else queued
+#: (an SQL expression over ``jobs.sweep_id``; parameters: SweepState.PAUSED, JobState.PAUSED, JobState.QUEUED).
+_WAITING = "CASE (SELECT state FROM sweeps WHERE id = jobs.sweep_id) WHEN ? THEN ? ELSE ? END"
 
 
 class StoreError(RuntimeError):
@@ -316,6 +320,63 @@ class Store:
             return db.execute("UPDATE jobs SET state = ?, updated = ? WHERE sweep_id = ? AND state = ?",
                               (JobState.CANCELLED, now, sweep_id, JobState.QUEUED)).rowcount
 
+    # -- a sweep's life, as its user steers it (each one transaction) ---------------------
+
+    def cancel_sweep(self, sweep_id: int, now: float) -> int:
+        """Running or paused -> cancelled: its waiting and leased jobs are cancelled (a worker
+        renewing such a lease is told it is lost; a result sent after is ignored), what is done
+        stays.  Returns the jobs cancelled."""
+        with self.transaction() as db:
+            self._expect(sweep_id, (SweepState.RUNNING, SweepState.PAUSED), "cancel")
+            db.execute("UPDATE attempts SET outcome = ?, ended = ? WHERE lease IN "
+                       "(SELECT lease FROM jobs WHERE sweep_id = ? AND state = ?)",
+                       (AttemptState.CANCELLED, now, sweep_id, JobState.LEASED))
+            n = db.execute("UPDATE jobs SET state = ?, lease = NULL, deadline = NULL, updated = ?"
+                           " WHERE sweep_id = ? AND state IN (?, ?, ?)",
+                           (JobState.CANCELLED, now, sweep_id, JobState.QUEUED, JobState.LEASED,
+                            JobState.PAUSED)).rowcount
+            db.execute("UPDATE sweeps SET state = ?, finished = ? WHERE id = ?", (SweepState.CANCELLED, now, sweep_id))
+        return n
+
+    def pause_sweep(self, sweep_id: int, now: float) -> int:
+        """Running -> paused: no new leases (its queued jobs wait paused); leased jobs finish and are
+        stored.  Returns the jobs held."""
+        with self.transaction() as db:
+            self._expect(sweep_id, (SweepState.RUNNING,), "pause")
+            db.execute("UPDATE sweeps SET state = ? WHERE id = ?", (SweepState.PAUSED, sweep_id))
+            return db.execute("UPDATE jobs SET state = ?, updated = ? WHERE sweep_id = ? AND state = ?",
+                              (JobState.PAUSED, now, sweep_id, JobState.QUEUED)).rowcount
+
+    def resume_sweep(self, sweep_id: int, now: float) -> int:
+        """Paused -> running: its held jobs are queued again.  Returns how many."""
+        with self.transaction() as db:
+            self._expect(sweep_id, (SweepState.PAUSED,), "resume")
+            db.execute("UPDATE sweeps SET state = ? WHERE id = ?", (SweepState.RUNNING, sweep_id))
+            return db.execute("UPDATE jobs SET state = ?, updated = ? WHERE sweep_id = ? AND state = ?",
+                              (JobState.QUEUED, now, sweep_id, JobState.PAUSED)).rowcount
+
+    def retry_sweep(self, sweep_id: int, now: float) -> int:
+        """Its failed jobs are queued again with fresh attempts (the rest untouched); a sweep that
+        had ended runs again until they end.  Returns how many."""
+        with self.transaction() as db:
+            sweep = self._expect(sweep_id, (SweepState.RUNNING, SweepState.PAUSED, SweepState.DONE), "retry")
+            waiting = JobState.PAUSED if sweep["state"] == SweepState.PAUSED else JobState.QUEUED
+            n = db.execute("UPDATE jobs SET state = ?, attempts = 0, not_before = 0, updated = ?"
+                           " WHERE sweep_id = ? AND state = ?", (waiting, now, sweep_id, JobState.FAILED)).rowcount
+            if n and sweep["state"] == SweepState.DONE:
+                db.execute("UPDATE sweeps SET state = ?, finished = NULL WHERE id = ?", (SweepState.RUNNING, sweep_id))
+            return n
+
+    def _expect(self, sweep_id: int, states: tuple[SweepState, ...], action: str) -> sqlite3.Row:
+        """(Inside a transaction.) The sweep, if it is in one of ``states``; else a JobError saying why not."""
+        sweep = self.db.execute("SELECT * FROM sweeps WHERE id = ?", (sweep_id,)).fetchone()
+        if sweep is None:
+            raise JobError("sweep", f"no sweep {sweep_id} in the store")
+        if sweep["state"] not in states:
+            raise JobError("sweep", f"sweep {sweep_id} is {sweep['state']}: it cannot {action} "
+                           f"(only a sweep {' or '.join(states)} can)")
+        return sweep
+
     def sweep_code_version(self, sweep_id: int) -> str | None:
         """The code version a sweep was submitted under (None for sweeps stored before it was kept)."""
         row = self.db.execute("SELECT code_version FROM sweeps WHERE id = ?", (sweep_id,)).fetchone()
@@ -430,9 +491,9 @@ class Store:
         with self.transaction() as db:
             for lease in leases:
                 cur = db.execute(
-                    "UPDATE jobs SET state = ?, lease = NULL, worker = NULL, deadline = NULL,"
+                    f"UPDATE jobs SET state = {_WAITING}, lease = NULL, worker = NULL, deadline = NULL,"
                     " attempts = attempts - 1, updated = ? WHERE lease = ? AND worker = ? AND state = ?",
-                    (JobState.QUEUED, now, lease, worker, JobState.LEASED),
+                    (SweepState.PAUSED, JobState.PAUSED, JobState.QUEUED, now, lease, worker, JobState.LEASED),
                 )
                 if cur.rowcount:
                     released += 1
@@ -482,7 +543,7 @@ class Store:
                     ack = Ack.DUPLICATE
                 elif outcome.job_id in settled or (row["current"] != outcome.lease and not (
                         outcome.result is not None and row["current"] is None
-                        and row["state"] in (JobState.QUEUED, JobState.FAILED)
+                        and row["state"] in (JobState.QUEUED, JobState.PAUSED, JobState.FAILED)
                         and row["outcome"] == AttemptState.LAPSED)):
                     ack = Ack.LATE  # an error; a result while another worker holds the job, or after a release
                 elif outcome.result is not None:  # under its lease, or late with no one else holding the job
@@ -552,9 +613,10 @@ class Store:
             )
         else:
             self.db.execute(
-                "UPDATE jobs SET state = ?, lease = NULL, worker = NULL, deadline = NULL, error = ?,"
+                f"UPDATE jobs SET state = {_WAITING}, lease = NULL, worker = NULL, deadline = NULL, error = ?,"
                 " not_before = ?, updated = ? WHERE id = ?",
-                (JobState.QUEUED, error, now + compute_backoff(row["attempts"]), now, job_id),
+                (SweepState.PAUSED, JobState.PAUSED, JobState.QUEUED, error, now + compute_backoff(row["attempts"]),
+                 now, job_id),
             )
         self._end_attempt(lease, outcome, error, now)
 

@@ -80,7 +80,7 @@ def test_a_job_that_always_raises_is_retried_then_failed_visibly_and_the_rest_co
     )
     cluster.workers.append(worker)
     status = cluster.wait_done(sweep_id)
-    assert status["counts"] == {"queued": 0, "leased": 0, "done": 3, "failed": 1, "cancelled": 0}
+    assert status["counts"] == {"queued": 0, "leased": 0, "done": 3, "failed": 1, "paused": 0, "cancelled": 0}
     (failed,) = status["failed_jobs"]
     assert failed["params"] == {"rewards.r1": 0.7, "rewards.r3": 0.5}
     assert failed["attempts"] == 3  # retries: 2

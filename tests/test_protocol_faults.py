@@ -315,7 +315,7 @@ def test_the_coordinator_still_completes_sweeps(cluster, sweep):
     before = counters(cluster)
     cluster.start_worker()
     status = cluster.wait_done(sweep, 90)
-    assert status["counts"] == {"queued": 0, "leased": 0, "done": 4, "failed": 0, "cancelled": 0}
+    assert status["counts"] == {"queued": 0, "leased": 0, "done": 4, "failed": 0, "paused": 0, "cancelled": 0}
     second = cluster.submit(tiny_grid(grid={"rewards.r1": [0.5]}, name="after"))
     assert cluster.wait_done(second, 60)["counts"]["done"] == 1
     wait_for(lambda: counters(cluster) == before, 5, what="no new rejections")  # a normal run refuses nothing

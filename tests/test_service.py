@@ -40,7 +40,7 @@ def test_grid_sweep_with_two_workers_gives_the_results_of_train(cluster, tmp_pat
     cluster.start_worker()
     sweep_id = cluster.submit(tiny_grid(replicates=2))
     status = cluster.wait_done(sweep_id)
-    assert status["counts"] == {"queued": 0, "leased": 0, "done": 8, "failed": 0, "cancelled": 0}
+    assert status["counts"] == {"queued": 0, "leased": 0, "done": 8, "failed": 0, "paused": 0, "cancelled": 0}
     assert_one_exact_result_per_job(cluster.db, sweep_id, 8)
 
     # The stored job, trained by `wsweep train`, gives the stored result bit for bit.

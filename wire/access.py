@@ -12,7 +12,7 @@ coordinator   everything under ``wsweep/**`` (its own session: Zenoh does not
               check a router's local session; no other identity may serve)
 worker        query lease, renew, result, release; hold a liveliness token
               under ``wsweep/workers/*``; subscribe to ``wsweep/wake``
-user          query submit, status, results, job
+user          query submit, status, results, job, manage (cancel, pause, resume, retry)
 ============  ==============================================================
 
 Everything else is denied (``default_permission: deny``), so nobody but the
@@ -35,7 +35,7 @@ from wire import protocol as p
 
 ROLES = ("coordinator", "worker", "user")
 WORKER_QUERIES = (p.KEY_LEASE, p.KEY_RENEW, p.KEY_RESULT, p.KEY_RELEASE)
-USER_QUERIES = (p.KEY_SUBMIT, p.KEY_STATUS, p.KEY_RESULTS, p.KEY_JOB)
+USER_QUERIES = (p.KEY_SUBMIT, p.KEY_STATUS, p.KEY_RESULTS, p.KEY_JOB, p.KEY_MANAGE)
 
 
 def access_control() -> dict[str, Any]:
@@ -82,15 +82,19 @@ class Credentials:
 def ensure_credentials(directory: str | Path) -> Credentials:
     """The credentials in ``directory``, made there (mode 0700, files 0600) if they are not yet.
 
-    Made once and kept: restarting the coordinator keeps every worker's and user's file valid.
+    The passwords are made once and kept: restarting the coordinator keeps every worker's and
+    user's file valid.  The coordinator's own file is written anew at every start, so its
+    access control is always this wsweep's.
     """
     creds = Credentials(Path(directory).resolve())
-    if all(creds.config(role).exists() for role in ROLES) and creds.dictionary.exists():
-        return creds
     creds.directory.mkdir(mode=0o700, parents=True, exist_ok=True)
     os.chmod(creds.directory, 0o700)
-    passwords = {role: secrets.token_urlsafe(24) for role in ROLES}
-    _write_private(creds.dictionary, "".join(f"{role}:{passwords[role]}\n" for role in ROLES))
+    passwords = _read_passwords(creds.dictionary)
+    if set(passwords) != set(ROLES):
+        passwords = {role: secrets.token_urlsafe(24) for role in ROLES}
+        _write_private(creds.dictionary, "".join(f"{role}:{passwords[role]}\n" for role in ROLES))
+        for role in ("worker", "user"):  # files made for other passwords are of no use now
+            creds.config(role).unlink(missing_ok=True)
     router = {
         "mode": "router",
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
@@ -100,13 +104,22 @@ def ensure_credentials(directory: str | Path) -> Credentials:
     }
     _write_private(creds.config("coordinator"), json.dumps(router, indent=2) + "\n")
     for role in ("worker", "user"):
-        client = {
-            "mode": "client",
-            "scouting": {"multicast": {"enabled": False}},
-            "transport": {"auth": {"usrpwd": {"user": role, "password": passwords[role]}}},
-        }
-        _write_private(creds.config(role), json.dumps(client, indent=2) + "\n")
+        if not creds.config(role).exists():
+            client = {
+                "mode": "client",
+                "scouting": {"multicast": {"enabled": False}},
+                "transport": {"auth": {"usrpwd": {"user": role, "password": passwords[role]}}},
+            }
+            _write_private(creds.config(role), json.dumps(client, indent=2) + "\n")
     return creds
+
+
+def _read_passwords(path: Path) -> dict[str, str]:
+    """The ``user:password`` lines of a dictionary file (none if it does not exist)."""
+    if not path.exists():
+        return {}
+    pairs = (line.split(":", 1) for line in path.read_text(encoding="utf-8").splitlines() if ":" in line)
+    return {user.strip(): password.strip() for user, password in pairs}
 
 
 def _write_private(path: Path, text: str) -> None:

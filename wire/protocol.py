@@ -19,6 +19,7 @@ wsweep/submit          query       user -> coordinator      SubmitRequest -> Sub
 wsweep/status          query       user -> coordinator      StatusRequest -> a status document
 wsweep/results         query       user -> coordinator      ResultsRequest -> a results document
 wsweep/job             query       user -> coordinator      JobRequest -> a job document
+wsweep/manage          query       user -> coordinator      ManageRequest -> ManageReply
 =====================  ==========  =======================  ==============================================
 
 Each message type below is encoded (:meth:`Message.encode`) and decoded
@@ -50,6 +51,7 @@ KEY_SUBMIT = f"{PREFIX}/submit"
 KEY_STATUS = f"{PREFIX}/status"
 KEY_RESULTS = f"{PREFIX}/results"
 KEY_JOB = f"{PREFIX}/job"
+KEY_MANAGE = f"{PREFIX}/manage"
 
 VERSION = 1
 #: Largest request the coordinator reads; larger ones are rejected unread.
@@ -473,6 +475,40 @@ class JobRequest(Message):
         return cls(get_int(m, "job_id", cls.WHAT, 1))
 
 
+@dataclass(frozen=True)
+class ManageRequest(Message):
+    """A user steers a sweep: cancel, pause, resume or retry it."""
+
+    WHAT: ClassVar[str] = "manage"
+    ACTIONS: ClassVar[tuple[str, ...]] = ("cancel", "pause", "resume", "retry")
+    action: str
+    sweep: int | str
+
+    @classmethod
+    def parse(cls, m: dict[str, Any]) -> ManageRequest:
+        action = m.get("action")
+        if action not in cls.ACTIONS:
+            raise ProtocolError(f"{cls.WHAT}.action: expected one of {', '.join(cls.ACTIONS)}, got {action!r:.80}")
+        sweep = get_sweep_ref(m, cls.WHAT)
+        if sweep is None:
+            raise ProtocolError(f"{cls.WHAT}.sweep: expected a sweep id or 'latest', got null")
+        return cls(action, sweep)
+
+
+@dataclass(frozen=True)
+class ManageReply(Message):
+    """The sweep steered, its state now, and how many of its jobs the change moved."""
+
+    WHAT: ClassVar[str] = "manage reply"
+    sweep_id: int
+    state: str
+    jobs: int
+
+    @classmethod
+    def parse(cls, m: dict[str, Any]) -> ManageReply:
+        return cls(get_int(m, "sweep_id", cls.WHAT, 1), get_str(m, "state", cls.WHAT), get_int(m, "jobs", cls.WHAT))
+
+
 #: The request type served on each query key.
 REQUESTS: dict[str, type[Message]] = {
     KEY_LEASE: LeaseRequest,
@@ -483,6 +519,7 @@ REQUESTS: dict[str, type[Message]] = {
     KEY_STATUS: StatusRequest,
     KEY_RESULTS: ResultsRequest,
     KEY_JOB: JobRequest,
+    KEY_MANAGE: ManageRequest,
 }
 
 #: The payload of a wake put.

@@ -20,8 +20,8 @@ from wcore.validate import JobError
 from wsweep.client import ServiceError
 
 #: The subcommands, in the order ``wsweep --help`` lists them.
-COMMANDS = ("train", "run", "coordinator", "worker", "submit", "status", "results", "show", "plot", "replay",
-            "dashboard")
+COMMANDS = ("train", "run", "coordinator", "worker", "submit", "status", "results", "cancel", "pause", "resume",
+            "retry", "show", "plot", "replay", "dashboard")
 
 
 class UsageError(Exception):

@@ -60,6 +60,10 @@ class RemoteService:
     def job(self, job_id: int) -> dict[str, Any]:
         return self.request(p.KEY_JOB, p.JobRequest(job_id))
 
+    def manage(self, action: str, sweep: int | str) -> dict[str, Any]:
+        """Cancel, pause, resume or retry a sweep; the reply says its state now."""
+        return self.request(p.KEY_MANAGE, p.ManageRequest(action, sweep))
+
 
 class LocalService:
     """The same questions answered from a store file, read-only."""

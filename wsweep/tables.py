@@ -161,8 +161,9 @@ def format_status(status: dict[str, Any]) -> str:
         )
         if s.get("error"):
             lines.append(f"    the sweep failed: {_last_line(s['error'])} (the whole traceback: wsweep status --json)")
-        if c.get("cancelled"):
-            lines.append(f"    {c['cancelled']} job(s) cancelled")
+        for state in ("paused", "cancelled"):
+            if c.get(state):
+                lines.append(f"    {c[state]} job(s) {state}")
         for f in s["failed_jobs"]:
             last = (f["error"] or "").strip().splitlines()
             reason = last[-1] if last else ""

@@ -1,0 +1,134 @@
+"""Steering sweeps: cancel, pause, resume, retry, end to end with real processes (and a
+coordinator SIGKILLed between a pause and its resume)."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from coordinator.store import Store
+from tests.service_helpers import ROOT, Cluster, tiny_grid, wsweep
+from wcore import codec
+from wcore.job import Job
+from wcore.train import run_job
+from wsweep.cluster import wait_for
+
+pytestmark = pytest.mark.cluster
+
+
+def steer(cluster: Cluster, action: str, sweep: int) -> str:
+    return wsweep(action, str(sweep), *cluster.connect_args, check=True).stdout
+
+
+def assert_each_done_job_exact(db: str, sweep_id: int) -> list:
+    with Store(db, readonly=True) as store:
+        rows = store.jobs_with_results(sweep_id)
+        assert set(store.results_per_job(sweep_id).values()) <= {1}
+    for row in rows:
+        if row["body"] is not None:
+            expected = run_job(Job.from_dict(json.loads(row["spec"])))
+            assert codec.from_wire(json.loads(row["body"])).science() == expected.science()
+    return rows
+
+
+def slow_grid(points: int, **extra) -> dict:
+    """Jobs of about half a second each (one point after another on one worker)."""
+    return tiny_grid(grid={"rewards.r1": [round(0.1 + 0.8 * k / max(1, points - 1), 6) for k in range(points)]},
+                     training={"q_steps": 6_000_000, "w_steps": 1_000_000, "test_steps": 1000}, **extra)
+
+
+def test_cancel_stops_a_sweep_keeps_what_is_done_and_the_workers_go_on(tmp_path):
+    c = Cluster(tmp_path, lease_seconds=3)
+    try:
+        c.start_coordinator()
+        c.start_worker()
+        sweep = c.submit(slow_grid(8))
+        wait_for(lambda: c.sweep_status(sweep)["counts"]["done"] >= 1, 120, 0.1, "a first result")
+        out = steer(c, "cancel", sweep)
+        assert f"sweep {sweep} cancelled" in out and "now cancelled" in out, out
+        status = c.sweep_status(sweep)
+        done = status["counts"]["done"]
+        assert status["state"] == "cancelled" and status["counts"]["queued"] == status["counts"]["leased"] == 0
+        assert status["counts"]["cancelled"] == 8 - done
+        after = c.submit(tiny_grid())  # the worker drops the cancelled job and takes the next sweep's
+        c.wait_done(after, 60)
+        assert c.sweep_status(sweep)["counts"]["done"] == done  # nothing of the cancelled sweep ran on
+        assert_each_done_job_exact(c.db, sweep)
+        assert_each_done_job_exact(c.db, after)
+        refused = wsweep("cancel", str(sweep), *c.connect_args)
+        assert refused.returncode == 2 and f"sweep {sweep} is cancelled: it cannot cancel" in refused.stderr
+    finally:
+        c.close()
+
+
+def test_pause_and_resume_lose_and_repeat_nothing_across_a_coordinator_restart(tmp_path):
+    c = Cluster(tmp_path, lease_seconds=3)
+    try:
+        c.start_coordinator()
+        c.start_worker()
+        sweep = c.submit(slow_grid(6))
+        wait_for(lambda: c.sweep_status(sweep)["counts"]["done"] >= 1, 120, 0.1, "a first result")
+        assert "now paused" in steer(c, "pause", sweep)
+        held = wait_for(lambda: (s := c.sweep_status(sweep))["counts"]["leased"] == 0 and s, 60, 0.1,
+                        "the leased jobs to finish")
+        time.sleep(2)  # no new leases while paused
+        assert c.sweep_status(sweep)["counts"] == held["counts"] and held["state"] == "paused"
+        assert held["counts"]["paused"] == 6 - held["counts"]["done"] > 0
+        c.kill(c.coordinator, signal.SIGKILL)
+        c.start_coordinator()
+        assert c.sweep_status(sweep)["state"] == "paused"
+        assert "now running" in steer(c, "resume", sweep)
+        status = c.wait_done(sweep, 120)
+        assert status["counts"]["done"] == 6 and status["counts"]["failed"] == 0
+        rows = assert_each_done_job_exact(c.db, sweep)
+        with Store(c.db, readonly=True) as store:
+            stored = [a for a in store.attempts() if a["outcome"] == "stored"]
+        assert len(rows) == 6 and len(stored) == 6  # each job computed and stored once
+    finally:
+        c.close()
+
+
+def test_retry_runs_the_failed_jobs_again_and_leaves_the_rest(cluster):
+    cluster.start_coordinator()
+    sweep = cluster.submit(tiny_grid(retries=0))
+    raising = subprocess.Popen(
+        [sys.executable, "-m", "tests.raising_worker", "--connect", cluster.endpoint,
+         "--fail-if", "agents.0.rewards.picked_up_food=0.7", "--fail-if", "agents.1.rewards.arrived_at_nest=0.5"],
+        cwd=ROOT, stdout=open(cluster.tmp / "raising.log", "ab"), stderr=subprocess.STDOUT,  # noqa: SIM115
+        start_new_session=True,
+    )
+    cluster.workers.append(raising)
+    status = cluster.wait_done(sweep)
+    assert status["counts"]["failed"] == 1 and status["counts"]["done"] == 3
+    with Store(cluster.db, readonly=True) as store:
+        before = {row["id"]: row["body"] for row in store.jobs_with_results(sweep) if row["body"] is not None}
+    cluster.kill(raising)
+    cluster.start_worker()
+    out = steer(cluster, "retry", sweep)
+    assert "1 job(s) moved" in out, out
+    status = cluster.wait_done(sweep)
+    assert status["counts"]["failed"] == 0 and status["counts"]["done"] == 4
+    with Store(cluster.db, readonly=True) as store:
+        after = {row["id"]: row["body"] for row in store.jobs_with_results(sweep)}
+    assert {k: after[k] for k in before} == before  # the rest untouched
+    assert_each_done_job_exact(cluster.db, sweep)
+
+
+def test_steering_refuses_what_cannot_be_done_naming_the_sweep(cluster):
+    cluster.start_coordinator()
+    proc = wsweep("pause", "7", *cluster.connect_args)
+    assert proc.returncode == 2 and "no sweep 7" in proc.stderr, proc.stderr
+    proc = wsweep("resume", "nonsense", *cluster.connect_args)
+    assert proc.returncode == 2 and "SWEEP" in proc.stderr, proc.stderr
+    ga = cluster.submit({"kind": "ga", "world": {"size": 8, "food": 3},
+                         "training": {"q_steps": 1000, "w_steps": 1000, "test_steps": 100},
+                         "ga": {"population": 4, "generations": 1, "genes": {"r1": [0, 1]}}})
+    proc = wsweep("retry", str(ga), *cluster.connect_args)
+    assert proc.returncode == 2 and "retry is for grids" in proc.stderr, proc.stderr
+    proc = wsweep("resume", str(ga), *cluster.connect_args)
+    assert proc.returncode == 2 and f"sweep {ga} is running: it cannot resume" in proc.stderr, proc.stderr
