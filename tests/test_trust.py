@@ -112,6 +112,7 @@ def test_each_role_does_only_its_part(secure):
 
         # The user's part, and what a user may not do.
         got_through["user: status"] = query(user, p.KEY_STATUS, p.StatusRequest(None)) is not None
+        got_through["user: manage"] = query(user, p.KEY_MANAGE, p.ManageRequest("pause", 999)) is not None
         got_through["user: lease"] = query(user, p.KEY_LEASE, p.LeaseRequest("honest", 1)) is not None
         got_through["user: result"] = query(user, p.KEY_RESULT, p.ResultRequest("honest", ())) is not None
         user_token = user.liveliness().declare_token(p.worker_key("impostor"))
@@ -122,6 +123,7 @@ def test_each_role_does_only_its_part(secure):
         got_through["worker: lease"] = True
         got_through["worker: submit"] = query(worker, p.KEY_SUBMIT, p.SubmitRequest("kind: grid")) is not None
         got_through["worker: status"] = query(worker, p.KEY_STATUS, p.StatusRequest(None)) is not None
+        got_through["worker: manage"] = query(worker, p.KEY_MANAGE, p.ManageRequest("cancel", sweep)) is not None
 
         # Hijack and sniff: the other worker serves wsweep/result and wsweep/renew and subscribes to
         # everything, a third floods wake-ups; the honest worker renews and sends its result.
@@ -154,13 +156,15 @@ def test_each_role_does_only_its_part(secure):
             entity.undeclare()
 
         assert got_through == {
-            "user: status": True, "user: lease": False, "user: result": False,
-            "worker: lease": True, "worker: submit": False, "worker: status": False,
+            "user: status": True, "user: manage": True, "user: lease": False, "user: result": False,
+            "worker: lease": True, "worker: submit": False, "worker: status": False, "worker: manage": False,
             "worker: hijack result/renew queries": False, "worker: sniff wsweep/** or tokens": False,
             "worker/user: put wake-ups": False, "user: declare a worker token": False,
         }, json.dumps(got_through, indent=1)
         assert secure.sweep_status(sweep)["counts"]["done"] == 1
-        assert secure.service.status(None)["counters"] == {}  # denied at the router: nothing reached it
+        # Denied at the router, nothing reached the coordinator: the one refusal counted is the user's
+        # request about a sweep that does not exist.
+        assert secure.service.status(None)["counters"] == {"rejected_messages": 1}
     finally:
         for session in (worker, other_worker, flooder, user):
             session.close()
