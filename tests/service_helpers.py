@@ -45,3 +45,13 @@ def tiny_grid(**extra: Any) -> dict[str, Any]:
     }
     config.update(extra)
     return config
+
+
+def start_raising_worker(cluster: Cluster, *conditions: str) -> subprocess.Popen:
+    """A worker process (``tests/raising_worker.py``) whose jobs matching every ``PATH=VALUE`` raise."""
+    args = [arg for condition in conditions for arg in ("--fail-if", condition)]
+    with open(cluster.tmp / "raising.log", "ab") as log:
+        worker = subprocess.Popen([sys.executable, "-m", "tests.raising_worker", "--connect", cluster.endpoint, *args],
+                                  cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    cluster.workers.append(worker)
+    return worker

@@ -9,13 +9,11 @@ and winner).  See :mod:`wsweep.chaos`.
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import pytest
 
 from coordinator.store import Store
-from tests.service_helpers import ROOT, Cluster, tiny_grid, wsweep
+from tests.service_helpers import Cluster, start_raising_worker, tiny_grid, wsweep
 from wcore import codec
 from wcore.job import Job
 from wcore.train import run_job
@@ -72,13 +70,7 @@ def test_a_study_with_workers_and_the_coordinator_killed_asks_and_is_told_the_sa
 def test_a_job_that_always_raises_is_retried_then_failed_visibly_and_the_rest_completes(cluster):
     cluster.start_coordinator()
     sweep_id = cluster.submit(tiny_grid(retries=2))
-    worker = subprocess.Popen(
-        [sys.executable, "-m", "tests.raising_worker", "--connect", cluster.endpoint,
-         "--fail-if", "agents.0.rewards.picked_up_food=0.7", "--fail-if", "agents.1.rewards.arrived_at_nest=0.5"],
-        cwd=ROOT, stdout=open(cluster.tmp / "worker0.log", "ab"), stderr=subprocess.STDOUT,  # noqa: SIM115
-        start_new_session=True,
-    )
-    cluster.workers.append(worker)
+    start_raising_worker(cluster, "agents.0.rewards.picked_up_food=0.7", "agents.1.rewards.arrived_at_nest=0.5")
     status = cluster.wait_done(sweep_id)
     assert status["counts"] == {"queued": 0, "leased": 0, "done": 3, "failed": 1, "paused": 0, "cancelled": 0}
     (failed,) = status["failed_jobs"]

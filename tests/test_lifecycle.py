@@ -5,14 +5,12 @@ from __future__ import annotations
 
 import json
 import signal
-import subprocess
-import sys
 import time
 
 import pytest
 
 from coordinator.store import Store
-from tests.service_helpers import ROOT, Cluster, tiny_grid, wsweep
+from tests.service_helpers import Cluster, start_raising_worker, tiny_grid, wsweep
 from wcore import codec
 from wcore.job import Job
 from wcore.train import run_job
@@ -96,13 +94,8 @@ def test_pause_and_resume_lose_and_repeat_nothing_across_a_coordinator_restart(t
 def test_retry_runs_the_failed_jobs_again_and_leaves_the_rest(cluster):
     cluster.start_coordinator()
     sweep = cluster.submit(tiny_grid(retries=0))
-    raising = subprocess.Popen(
-        [sys.executable, "-m", "tests.raising_worker", "--connect", cluster.endpoint,
-         "--fail-if", "agents.0.rewards.picked_up_food=0.7", "--fail-if", "agents.1.rewards.arrived_at_nest=0.5"],
-        cwd=ROOT, stdout=open(cluster.tmp / "raising.log", "ab"), stderr=subprocess.STDOUT,  # noqa: SIM115
-        start_new_session=True,
-    )
-    cluster.workers.append(raising)
+    raising = start_raising_worker(cluster, "agents.0.rewards.picked_up_food=0.7",
+                                   "agents.1.rewards.arrived_at_nest=0.5")
     status = cluster.wait_done(sweep)
     assert status["counts"]["failed"] == 1 and status["counts"]["done"] == 3
     with Store(cluster.db, readonly=True) as store:

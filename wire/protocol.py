@@ -268,16 +268,22 @@ class LeaseReply(Message):
 
 
 @dataclass(frozen=True)
-class RenewRequest(Message):
-    """A worker extends the leases it holds."""
+class LeasesMessage(Message):
+    """A worker's message about leases it holds: ``{worker, leases}``."""
 
-    WHAT: ClassVar[str] = "renew"
     worker: str
     leases: tuple[str, ...]
 
     @classmethod
-    def parse(cls, m: dict[str, Any]) -> RenewRequest:
+    def parse(cls, m: dict[str, Any]) -> Self:
         return cls(get_str(m, "worker", cls.WHAT), get_ids(m, "leases", cls.WHAT))
+
+
+@dataclass(frozen=True)
+class RenewRequest(LeasesMessage):
+    """A worker extends the leases it holds."""
+
+    WHAT: ClassVar[str] = "renew"
 
 
 @dataclass(frozen=True)
@@ -293,16 +299,10 @@ class RenewReply(Message):
 
 
 @dataclass(frozen=True)
-class ReleaseRequest(Message):
+class ReleaseRequest(LeasesMessage):
     """A stopping worker hands back the leases it has not started."""
 
     WHAT: ClassVar[str] = "release"
-    worker: str
-    leases: tuple[str, ...]
-
-    @classmethod
-    def parse(cls, m: dict[str, Any]) -> ReleaseRequest:
-        return cls(get_str(m, "worker", cls.WHAT), get_ids(m, "leases", cls.WHAT))
 
 
 @dataclass(frozen=True)
