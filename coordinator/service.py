@@ -146,8 +146,7 @@ class Coordinator:
     def _oldest_waiting(self) -> float | None:
         """When the oldest message still in the inbox arrived."""
         with self.inbox.mutex:
-            waiting = [item[2] for item in self.inbox.queue if item is not None][:1]
-        return waiting[0] if waiting else None
+            return next((item[2] for item in self.inbox.queue if item is not None), None)
 
     def _loop(self) -> None:
         next_tick = 0.0
