@@ -11,6 +11,7 @@ store from a newer wsweep is refused, never written.
 from __future__ import annotations
 
 import fcntl
+import itertools
 import json
 import os
 import socket
@@ -126,6 +127,10 @@ MIGRATIONS: tuple[str, ...] = (
         PRIMARY KEY (sweep_id, number)
     );
     """,
+    """
+    -- Leasing takes the oldest ready jobs of each running sweep in turn (round robin).
+    CREATE INDEX jobs_sweep_ready ON jobs (sweep_id, state, not_before, id);
+    """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 
@@ -167,6 +172,7 @@ class Store:
             raise StoreError(f"no store at {path!r} (a coordinator creates it with --db {path})")
         self.db: sqlite3.Connection | None = None
         self._depth = 0  # savepoints open inside the current transaction
+        self._turn = 0  # which running sweep leases first next (round robin)
         try:
             self.db = self._connect(readonly, timeout)
             # Nothing is written before the file is known to be a store this wsweep may change.
@@ -441,13 +447,23 @@ class Store:
     # -- leases -----------------------------------------------------------------
 
     def lease(self, worker: str, n: int, lease_seconds: float, now: float | None = None) -> list[Lease]:
-        """Lease up to ``n`` ready jobs to ``worker``: one transaction, oldest sweep first."""
+        """Lease up to ``n`` ready jobs to ``worker``, in one transaction.
+
+        Running sweeps share the workers round robin: the jobs are taken one sweep after another,
+        each sweep's oldest first, the sweep that goes first turning from call to call, so a tiny
+        sweep submitted behind a huge one is not starved.
+        """
         now = time.time() if now is None else now
         with self.transaction() as db:
-            rows = db.execute(
-                "SELECT id, sweep_id, spec FROM jobs WHERE state = ? AND not_before <= ? ORDER BY id LIMIT ?",
-                (JobState.QUEUED, now, n),
-            ).fetchall()
+            sweeps = [row[0] for row in db.execute("SELECT id FROM sweeps WHERE state = ? ORDER BY id",
+                                                   (SweepState.RUNNING,))]
+            if sweeps:
+                self._turn = (self._turn + 1) % len(sweeps)
+                sweeps = sweeps[self._turn:] + sweeps[:self._turn]
+            ready = [db.execute("SELECT id, sweep_id, spec FROM jobs WHERE sweep_id = ? AND state = ?"
+                                " AND not_before <= ? ORDER BY id LIMIT ?",
+                                (sweep, JobState.QUEUED, now, n)).fetchall() for sweep in sweeps]
+            rows = [row for turn in itertools.zip_longest(*ready) for row in turn if row is not None][:n]
             leases = [Lease(uuid.uuid4().hex, row["id"], row["sweep_id"], row["spec"]) for row in rows]
             db.executemany(
                 "UPDATE jobs SET state = ?, lease = ?, worker = ?, deadline = ?, attempts = attempts + 1,"

@@ -125,3 +125,17 @@ def test_steering_refuses_what_cannot_be_done_naming_the_sweep(cluster):
     assert proc.returncode == 2 and "retry is for grids" in proc.stderr, proc.stderr
     proc = wsweep("resume", str(ga), *cluster.connect_args)
     assert proc.returncode == 2 and f"sweep {ga} is running: it cannot resume" in proc.stderr, proc.stderr
+
+
+def test_a_tiny_sweep_behind_a_huge_one_is_not_starved(cluster):
+    """Running sweeps share the workers round robin (Store.lease): two jobs submitted after
+    three hundred are done long before those three hundred."""
+    cluster.start_coordinator()
+    huge = cluster.submit(tiny_grid(name="huge", grid={"rewards.r1": [round(0.001 * k, 3) for k in range(1, 301)]}))
+    tiny = cluster.submit(tiny_grid(name="tiny", grid={"rewards.r1": [0.3, 0.7]}))
+    cluster.start_worker()
+    cluster.wait_done(tiny, 60)
+    done = cluster.sweep_status(huge)["counts"]["done"]
+    assert done < 100, f"the huge sweep had {done} of 300 jobs done when the tiny one ended"
+    cluster.wait_done(huge, 120)
+    assert_each_done_job_exact(cluster.db, tiny)
