@@ -69,6 +69,7 @@ def sweep_report(store: Store, sweep: Any) -> dict[str, Any]:
         "sweep": sweep_summary(store, sweep),
         "agents": agents,
         "varying": _varying(config),
+        "config": config,
         "fitness_weights": config.get("fitness", {}),
         "rows": rows,
         "generations": generations,

@@ -139,3 +139,29 @@ def test_a_tiny_sweep_behind_a_huge_one_is_not_starved(cluster):
     assert done < 100, f"the huge sweep had {done} of 300 jobs done when the tiny one ended"
     cluster.wait_done(huge, 120)
     assert_each_done_job_exact(cluster.db, tiny)
+
+
+def test_compare_matches_two_sweeps_by_point_and_names_what_differs(cluster):
+    cluster.start_coordinator()
+    cluster.start_worker()
+    one = cluster.submit(tiny_grid(name="wl"))
+    two = cluster.submit(tiny_grid(name="wq", training={"q_steps": 3000, "w_steps": 3000, "test_steps": 1000,
+                                                         "method": "w-equals-q"}))
+    cluster.wait_done(one)
+    cluster.wait_done(two)
+    doc = json.loads(wsweep("compare", str(one), str(two), "--json", "--db", cluster.db, check=True).stdout)
+    assert doc["differences"] == {"training.method": ["w-learning", "w-equals-q"]}
+    assert doc["axes"] == ["rewards.r1", "rewards.r3"] and len(doc["rows"]) == 4
+    results = [{json.dumps(r["params"], sort_keys=True): r for r in cluster.service.results(s)["rows"]}
+               for s in (one, two)]
+    for row in doc["rows"]:
+        key = json.dumps(row["params"], sort_keys=True)
+        assert [s["F"] for s in row["sweeps"]] == [results[0][key]["F"], results[1][key]["F"]]
+    means = [sum(s["F"] for s in row["sweeps"]) / 2 for row in doc["rows"]]
+    assert means == sorted(means, reverse=True)  # best first by the mean F
+    text = wsweep("compare", str(one), str(two), *cluster.connect_args, check=True).stdout
+    assert "method=w-learning" in text and "method=w-equals-q" in text and "F[2]" in text, text
+    csv_lines = wsweep("compare", str(one), str(two), "--csv", "--db", cluster.db, check=True).stdout.splitlines()
+    assert csv_lines[0].startswith("rewards.r1,rewards.r3,F[1],F_sd[1]") and len(csv_lines) == 5
+    proc = wsweep("compare", str(one), "--db", cluster.db)
+    assert proc.returncode == 2 and "two or more sweeps" in proc.stderr

@@ -21,7 +21,7 @@ from wsweep.client import ServiceError
 
 #: The subcommands, in the order ``wsweep --help`` lists them.
 COMMANDS = ("train", "run", "coordinator", "worker", "submit", "status", "results", "cancel", "pause", "resume",
-            "retry", "show", "plot", "replay", "dashboard")
+            "retry", "compare", "show", "plot", "replay", "dashboard")
 
 
 class UsageError(Exception):

@@ -1,0 +1,99 @@
+"""Several sweeps side by side: their rows matched by point, what differs between them as columns.
+
+A point is what a row's params say (its varying values).  Rows of different
+sweeps match when they name the same values on the axes the sweeps share; the
+comparison holds the points every sweep has.  What differs between the sweeps
+(say ``training.method``, or ``world.food``) is read off their configs and
+heads each sweep's columns; each cell is the mean and spread over the point's
+seeds, as in ``results``.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from wcore.config import JOB_KEYS, job_from_config
+from wcore.ranking import RANKINGS
+
+
+def flatten(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A config as dotted path -> value (lists and scalars as leaves)."""
+    out: dict[str, Any] = {}
+    for key, value in config.items():
+        path = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(flatten(value, f"{path}."))
+        else:
+            out[path] = value
+    return out
+
+
+def differences(reports: list[dict[str, Any]]) -> dict[str, list[Any]]:
+    """The paths whose values differ between the sweeps, with each's value: of the job every point
+    starts from (defaults filled in: one sweep may name ``training.method`` and another leave it
+    to its default) and of the sweep's own keys (seed, replicates), what varies aside."""
+    flat = [flatten({**_base_job(r["config"]),
+                     **{k: r["config"][k] for k in ("seed", "replicates") if k in r["config"]}})
+            for r in reports]
+    paths = sorted(set().union(*flat))
+    return {path: [f.get(path) for f in flat] for path in paths
+            if len({json.dumps(f.get(path), sort_keys=True) for f in flat}) > 1}
+
+
+def compare(reports: list[dict[str, Any]], rank: str) -> dict[str, Any]:
+    """The comparison document: the shared axes, what differs, and the matched rows, best first by
+    the mean of ``rank`` over the sweeps."""
+    shared = [path for path in reports[0]["varying"] if all(path in r["varying"] for r in reports[1:])]
+    by_point = [{_key(row, shared): row for row in r["rows"]} for r in reports]
+    keys = [key for key in by_point[0] if all(key in rows for rows in by_point[1:])]
+    rows = []
+    for key in keys:
+        cells = [rows_[key] for rows_ in by_point]
+        rows.append({
+            "params": {path: cells[0]["params"].get(path) for path in shared},
+            "sweeps": [{name: cell[name] for name in ("F", "F_sd", "P", "P_sd", "fitness", "fitness_sd", "n",
+                                                      "ownership", "job_ids")} for cell in cells],
+        })
+    order = RANKINGS[rank]
+    rows.sort(key=lambda row: order({name: sum(s[name] for s in row["sweeps"]) / len(row["sweeps"])
+                                     for name in ("F", "P", "fitness")}))
+    return {
+        "sweeps": [{"id": r["sweep"]["id"], "name": r["sweep"]["name"], "kind": r["sweep"]["kind"]} for r in reports],
+        "axes": shared,
+        "differences": differences(reports),
+        "rows": rows,
+    }
+
+
+def _base_job(config: dict[str, Any]) -> dict[str, Any]:
+    """The job a sweep's points start from, as plain data with every default (its seed aside)."""
+    job = job_from_config({k: v for k, v in config.items() if k in JOB_KEYS and k != "seed"}).to_dict()
+    del job["seed"]
+    return job
+
+
+def _key(row: dict[str, Any], axes: list[str]) -> str:
+    return json.dumps([row["params"].get(path) for path in axes])
+
+
+def format_compare(doc: dict[str, Any], top: int) -> str:
+    """The comparison as a terminal table."""
+    from wsweep.tables import _number, _render, printable
+
+    labels = []
+    for k, sweep in enumerate(doc["sweeps"]):
+        what = ", ".join(f"{path.rsplit('.', 1)[-1]}={values[k]}" for path, values in doc["differences"].items())
+        labels.append(f"sweep {sweep['id']} {sweep['name']}" + (f" ({what})" if what else ""))
+    lines = ["Compared: " + "; ".join(f"[{k + 1}] {label}" for k, label in enumerate(labels))]
+    header = ["rank", *(path.rsplit(".", 1)[-1] for path in doc["axes"])]
+    for k in range(len(doc["sweeps"])):
+        header += [f"F[{k + 1}]", f"P[{k + 1}]"]
+    table = []
+    for rank, row in enumerate(doc["rows"][:top], 1):
+        line = [str(rank), *(str(row["params"][path]) for path in doc["axes"])]
+        for s in row["sweeps"]:
+            line += [_number(s["F"], s["F_sd"], s["n"]), _number(s["P"], s["P_sd"], s["n"])]
+        table.append(line)
+    lines.append(_render(header, table) if table else "(no point in every sweep)")
+    return printable("\n".join(lines))
