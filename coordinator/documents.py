@@ -150,8 +150,10 @@ def _varying(config: dict[str, Any]) -> list[str]:
     return list(config.get("grid", {}))
 
 
-def status_document(store: Store, sweeps: list[Any], workers: list[str]) -> dict[str, Any]:
-    """What ``wsweep status`` shows: sweeps with counts and failed jobs, workers, counters."""
+def status_document(store: Store, sweeps: list[Any], workers: list[str],
+                    stored_per_minute: dict[str, int] | None = None) -> dict[str, Any]:
+    """What ``wsweep status`` shows: sweeps with counts and failed jobs, the workers alive (each with
+    its jobs in hand and the results it had stored in the last minute), counters."""
     out = []
     for sweep in sweeps:
         summary = sweep_summary(store, sweep)
@@ -160,7 +162,10 @@ def status_document(store: Store, sweeps: list[Any], workers: list[str]) -> dict
             for f in store.failed_jobs(sweep["id"])
         ]
         out.append(summary)
-    return {"sweeps": out, "workers": workers, "counters": store.counters()}
+    held = store.leases_held() if workers else {}
+    activity = [{"worker": w, "in_hand": held.get(w, 0), "stored_last_minute": (stored_per_minute or {}).get(w, 0)}
+                for w in workers]
+    return {"sweeps": out, "workers": workers, "activity": activity, "counters": store.counters()}
 
 
 def job_document(store: Store, job_id: int) -> dict[str, Any]:

@@ -32,6 +32,7 @@ What the coordinator promises against faults and hostile peers:
 
 from __future__ import annotations
 
+import collections
 import json
 import logging
 import queue
@@ -83,6 +84,7 @@ class Coordinator:
         self.clock = clock or steady_clock()
         self.inbox: queue.Queue = queue.Queue()  # (key, query or sample, arrival time)
         self.workers: set[str] = set()
+        self.stored: dict[str, collections.deque[tuple[float, int]]] = {}  # worker -> (when, results stored)
         self.configs: dict[int, SweepConfig] = {}
         self.shape_jobs: dict[tuple[int, str], tuple[Job, str | None]] = {}  # per sweep and method: see _job_of
         self.lock: CoordinatorLock | None = None
@@ -295,6 +297,7 @@ class Coordinator:
             self.workers.add(worker)
             return
         self.workers.discard(worker)
+        self.stored.pop(worker, None)
         lapsed = self.store.lapse(worker=worker, reason=f"worker {worker} disappeared", now=self.clock())
         if lapsed:
             log.info("worker %s gone: %d job(s) back in the queue", worker, len(lapsed))
@@ -341,7 +344,18 @@ class Coordinator:
                 answers.append(p.AckItem(outcome.job_id if outcome is not None else None, p.Ack.REJECTED, reason))
             else:
                 answers.append(p.AckItem(outcome.job_id, next(acks)))
+        self._note_stored(request.worker, sum(a.status is p.Ack.STORED for a in answers))
         return p.ResultReply(tuple(answers))
+
+    def _note_stored(self, worker: str, n: int) -> None:
+        """Remember a worker's results of the last minute (for its rate in ``status``)."""
+        if not n:
+            return
+        now = self.clock()
+        stored = self.stored.setdefault(worker, collections.deque())
+        stored.append((now, n))
+        while stored and stored[0][0] < now - 60:
+            stored.popleft()
 
     def _check_outcome(self, raw: Any, k: int) -> tuple[p.Outcome | None, str]:
         """``(outcome, "")`` for a well-formed outcome; ``(outcome or None, reason)`` for one refused
@@ -406,7 +420,9 @@ class Coordinator:
 
     def _on_status(self, request: p.StatusRequest) -> dict[str, Any]:
         sweeps = [self._sweep(request.sweep)] if request.sweep is not None else self.store.sweeps()
-        return status_document(self.store, sweeps, sorted(self.workers))
+        now = self.clock()
+        recent = {worker: sum(n for t, n in stored if t > now - 60) for worker, stored in self.stored.items()}
+        return status_document(self.store, sweeps, sorted(self.workers), recent)
 
     def _on_results(self, request: p.ResultsRequest) -> dict[str, Any]:
         return sweep_report(self.store, self._sweep(request.sweep))

@@ -329,7 +329,9 @@ def test_the_workers_page_lists_the_workers_alive(service, browser):
     names = wait_for(lambda: cluster.service.status(None)["workers"], 30, what="the worker")
     open_page(browser, f"{url}workers")
     wait_for(lambda: browser.find_elements(By.CSS_SELECTOR, "#workers li"), 15, what="the workers")
-    assert [li.text for li in browser.find_elements(By.CSS_SELECTOR, "#workers li")] == names
+    items = [li.text for li in browser.find_elements(By.CSS_SELECTOR, "#workers li")]
+    assert [text.split(" — ")[0] for text in items] == names
+    assert all(re.search(r" — \d+ in hand, \d+\.\d\d results/s over the last minute$", text) for text in items), items
 
 
 @pytest.mark.cluster

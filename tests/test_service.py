@@ -78,6 +78,10 @@ def test_status_json_and_latest(cluster):
     assert sweep["id"] == sweep_id and sweep["state"] == "done" and sweep["total"] == 4
     assert sweep["counts"]["done"] == 4
     assert len(status["workers"]) == 1
+    (activity,) = status["activity"]  # the worker, its jobs in hand and its results of the last minute
+    assert activity == {"worker": status["workers"][0], "in_hand": 0, "stored_last_minute": 4}
+    text = wsweep("status", *cluster.connect_args, check=True).stdout
+    assert f"    {status['workers'][0]}: 0 in hand, 4 stored in the last minute" in text, text
 
 
 def test_a_worker_killed_mid_job_loses_nothing_and_duplicates_nothing(cluster):

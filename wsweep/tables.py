@@ -172,8 +172,12 @@ def format_status(status: dict[str, Any]) -> str:
         lines.append("    (each failed job's last error line; the whole traceback: wsweep status --json)")
     if not status["sweeps"]:
         lines.append("no sweeps")
-    lines.append(f"workers alive: {len(status['workers'])}" + (f" ({', '.join(status['workers'])})"
-                                                              if status["workers"] else ""))
+    activity = {a["worker"]: a for a in status.get("activity", [])}
+    lines.append(f"workers alive: {len(status['workers'])}")
+    for worker in status["workers"]:
+        a = activity.get(worker)
+        lines.append(f"    {worker}" + (f": {a['in_hand']} in hand, {a['stored_last_minute']} stored in the last minute"
+                                       if a else ""))
     if status["counters"]:
         lines.append("ignored messages: " + ", ".join(f"{k} {v}" for k, v in status["counters"].items()))
     return printable("\n".join(lines))

@@ -75,7 +75,8 @@ def status_view(status: dict[str, Any], rates: Rates, now: float | None = None) 
         eta = (s["total"] - ended) / rate if rate and s["kind"] != "ga" else None
         view = {k: v for k, v in s.items() if k != "failed_jobs"}
         sweeps.append({**view, "ended": ended, "total": total, "rate": rate, "eta": eta})
-    return {"sweeps": sweeps, "workers": status["workers"], "counters": status["counters"]}
+    return {"sweeps": sweeps, "workers": status["workers"], "activity": status.get("activity", []),
+            "counters": status["counters"]}
 
 
 def results_view(report: dict[str, Any]) -> dict[str, Any]:

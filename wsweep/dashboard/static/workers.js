@@ -1,4 +1,5 @@
-// The workers page: the workers alive (as the coordinator sees their liveliness tokens) and the jobs in hand.
+// The workers page: the workers alive (as the coordinator sees their liveliness tokens), each with its jobs in
+// hand and its rate, and the jobs in hand per running sweep.
 import { el, subscribe } from "./common.js";
 
 subscribe((status) => {
@@ -6,7 +7,12 @@ subscribe((status) => {
   document.getElementById("workers-summary").textContent = names.length
     ? `${names.length} workers alive`
     : "No workers alive (a dashboard reading a store file with --db sees none: only a coordinator knows them).";
-  document.getElementById("workers").replaceChildren(...names.map((name) => el("li", {}, el("code", {}, name))));
+  const activity = new Map((status.activity || []).map((a) => [a.worker, a]));
+  document.getElementById("workers").replaceChildren(...names.map((name) => {
+    const a = activity.get(name);
+    const detail = a ? ` — ${a.in_hand} in hand, ${(a.stored_last_minute / 60).toFixed(2)} results/s over the last minute` : "";
+    return el("li", {}, el("code", {}, name), detail);
+  }));
   const running = status.sweeps.filter((s) => s.state === "running");
   document.querySelector("#running tbody").replaceChildren(...running.map((s) => el("tr", {},
     el("td", { class: "text" }, el("a", { href: `/sweeps/${s.id}` }, `${s.id} ${s.name}`)),
