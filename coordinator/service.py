@@ -428,11 +428,17 @@ class Coordinator:
         return sweep_report(self.store, self._sweep(request.sweep))
 
     def _on_manage(self, request: p.ManageRequest) -> p.ManageReply:
-        """Cancel, pause, resume or retry a sweep: one transaction of the store each."""
+        """Cancel, pause, resume, retry or delete a sweep: one transaction of the store each."""
         sweep = self._sweep(request.sweep)
         if request.action == "retry" and sweep["kind"] != "grid":
             raise JobError("sweep", f"sweep {sweep['id']} is a {sweep['kind']} sweep: retry is for grids (its "
                            "generations were bred from the jobs as they ended, failures included)")
+        if request.action == "delete":
+            jobs = self.store.delete_sweep(sweep["id"])
+            self.configs.pop(sweep["id"], None)
+            self.shape_jobs.pop(sweep["id"], None)
+            log.info("sweep %d: deleted (%d jobs)", sweep["id"], jobs)
+            return p.ManageReply(sweep["id"], "deleted", jobs)
         transition = {"cancel": self.store.cancel_sweep, "pause": self.store.pause_sweep,
                       "resume": self.store.resume_sweep, "retry": self.store.retry_sweep}[request.action]
         jobs = transition(sweep["id"], self.clock())

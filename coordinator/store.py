@@ -26,6 +26,8 @@ from urllib.request import pathname2url
 
 import wcore
 from coordinator.lifecycle import AttemptState, JobState, SweepState
+from wcore import codec
+from wcore.job import Job
 from wcore.validate import JobError
 from wire.backoff import compute_backoff
 from wire.protocol import Ack, Outcome
@@ -133,6 +135,10 @@ MIGRATIONS: tuple[str, ...] = (
     """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
+
+#: The name of the exported-sweep document (``wsweep export``), and the tables it holds beside the sweep.
+EXPORT_FORMAT = "wsweep-sweep"
+EXPORT_TABLES = ("jobs", "attempts", "results", "generations", "trials")
 
 #: The states of a job not yet ended.
 OPEN = (JobState.QUEUED, JobState.LEASED)
@@ -382,6 +388,112 @@ class Store:
             raise JobError("sweep", f"sweep {sweep_id} is {sweep['state']}: it cannot {action} "
                            f"(only a sweep {' or '.join(states)} can)")
         return sweep
+
+    def delete_sweep(self, sweep_id: int) -> int:
+        """A sweep that is not running or paused, removed with everything it holds (one
+        transaction).  Returns the jobs removed."""
+        with self.transaction() as db:
+            self._expect(sweep_id, (SweepState.DONE, SweepState.FAILED, SweepState.CANCELLED), "be deleted")
+            db.execute("DELETE FROM attempts WHERE job_id IN (SELECT id FROM jobs WHERE sweep_id = ?)", (sweep_id,))
+            for table in ("results", "generations", "trials"):
+                db.execute(f"DELETE FROM {table} WHERE sweep_id = ?", (sweep_id,))
+            n = db.execute("DELETE FROM jobs WHERE sweep_id = ?", (sweep_id,)).rowcount
+            db.execute("DELETE FROM sweeps WHERE id = ?", (sweep_id,))
+        return n
+
+    def export_sweep(self, sweep_id: int) -> dict[str, Any]:
+        """A sweep with its jobs, attempts, results, generations and trials as plain rows
+        (:data:`EXPORT_FORMAT`), read in one snapshot."""
+        with self.db:  # one read transaction: a consistent snapshot while a coordinator writes
+            self.db.execute("BEGIN")
+            sweep = self.db.execute("SELECT * FROM sweeps WHERE id = ?", (sweep_id,)).fetchone()
+            if sweep is None:
+                raise JobError("SWEEP", f"no sweep {sweep_id} in {self.path}")
+            doc: dict[str, Any] = {"format": EXPORT_FORMAT, "schema": SCHEMA_VERSION, "sweep": dict(sweep)}
+            doc["jobs"] = [dict(r) for r in self.db.execute("SELECT * FROM jobs WHERE sweep_id = ? ORDER BY id",
+                                                            (sweep_id,))]
+            doc["attempts"] = [dict(r) for r in self.db.execute(
+                "SELECT a.* FROM attempts a JOIN jobs j ON j.id = a.job_id WHERE j.sweep_id = ? ORDER BY a.rowid",
+                (sweep_id,))]
+            for table in ("results", "generations", "trials"):
+                doc[table] = [dict(r) for r in self.db.execute(f"SELECT * FROM {table} WHERE sweep_id = ?"
+                                                               " ORDER BY rowid", (sweep_id,))]
+        return doc
+
+    def import_sweep(self, doc: dict[str, Any], now: float) -> int:
+        """Store an exported sweep (checked by :func:`check_export`) as a new sweep, its jobs given new
+        ids and its leases new ids, every other value as it was; one transaction.  Returns its id."""
+        with self.transaction() as db:
+            sweep = {k: v for k, v in doc["sweep"].items() if k != "id"}
+            sweep_id = db.execute(f"INSERT INTO sweeps ({', '.join(sweep)}) VALUES ({', '.join('?' * len(sweep))})",
+                                  tuple(sweep.values())).lastrowid
+            job_ids, leases = {}, {}
+            for job in doc["jobs"]:
+                row = {**{k: v for k, v in job.items() if k != "id"}, "sweep_id": sweep_id}
+                if row["lease"] is not None:
+                    row["lease"] = leases.setdefault(row["lease"], uuid.uuid4().hex)
+                job_ids[job["id"]] = db.execute(f"INSERT INTO jobs ({', '.join(row)}) VALUES "
+                                                f"({', '.join('?' * len(row))})", tuple(row.values())).lastrowid
+            for table, rows in (("attempts", doc["attempts"]), ("results", doc["results"]),
+                                ("generations", doc["generations"]), ("trials", doc["trials"])):
+                for original in rows:
+                    row = dict(original)
+                    if "job_id" in row:
+                        row["job_id"] = job_ids[row["job_id"]]
+                    if "sweep_id" in row:
+                        row["sweep_id"] = sweep_id
+                    if table == "attempts":
+                        row["lease"] = leases.setdefault(row["lease"], uuid.uuid4().hex)
+                    db.execute(f"INSERT INTO {table} ({', '.join(row)}) VALUES ({', '.join('?' * len(row))})",
+                               tuple(row.values()))
+        return sweep_id
+
+    def check_export(self, doc: Any) -> dict[str, Any]:
+        """An exported sweep, checked before it is imported: its format, each table's rows having
+        exactly this store's columns with plain values, every row belonging to its sweep and jobs,
+        and every result fitting its job (``wcore.codec.check_wire``).  A JobError names what is wrong."""
+        d = as_export_mapping(doc, "export", {"format", "schema", "sweep", *EXPORT_TABLES})
+        if d["format"] != EXPORT_FORMAT:
+            raise JobError("export.format", f"expected {EXPORT_FORMAT!r}, got {d['format']!r:.80}")
+        if d["schema"] != SCHEMA_VERSION:
+            raise JobError("export.schema", f"is {d['schema']!r:.20}; this wsweep reads {SCHEMA_VERSION} "
+                           "(export it again with this wsweep)")
+        self._check_rows("export.sweep", [d["sweep"]], "sweeps")
+        for table in EXPORT_TABLES:
+            if not isinstance(d[table], list):
+                raise JobError(f"export.{table}", "must be a list of rows")
+            self._check_rows(f"export.{table}", d[table], table)
+        sweep_id = d["sweep"]["id"]
+        jobs = {job["id"]: job for job in d["jobs"]}
+        for table in ("jobs", "results", "generations", "trials"):
+            for k, row in enumerate(d[table]):
+                if row["sweep_id"] != sweep_id:
+                    raise JobError(f"export.{table}[{k}].sweep_id", f"is {row['sweep_id']!r:.20}, not the sweep's")
+        for table in ("attempts", "results"):
+            for k, row in enumerate(d[table]):
+                if row["job_id"] not in jobs:
+                    raise JobError(f"export.{table}[{k}].job_id", f"names no job of the sweep: {row['job_id']!r:.20}")
+        for k, row in enumerate(d["results"]):
+            try:
+                body = json.loads(row["body"])
+                codec.check_wire(body, Job.from_dict(json.loads(jobs[row["job_id"]]["spec"])))
+            except (ValueError, TypeError) as exc:
+                raise JobError(f"export.results[{k}].body", str(exc)[:300]) from None
+        return d
+
+    def _check_rows(self, path: str, rows: list[Any], table: str) -> None:
+        columns = set(self.columns(table))
+        for k, row in enumerate(rows):
+            if not isinstance(row, dict) or set(row) != columns:
+                raise JobError(f"{path}[{k}]",
+                               f"must have exactly the columns of {table}: {', '.join(sorted(columns))}")
+            for key, value in row.items():
+                if not (value is None or isinstance(value, (str, int, float))) or isinstance(value, bool):
+                    raise JobError(f"{path}[{k}].{key}", f"must be a string, a number or null, got {value!r:.80}")
+
+    def columns(self, table: str) -> list[str]:
+        """The columns of one of the store's tables, in order."""
+        return [row[1] for row in self.db.execute(f"PRAGMA table_info({table})")]
 
     def sweep_code_version(self, sweep_id: int) -> str | None:
         """The code version a sweep was submitted under (None for sweeps stored before it was kept)."""
@@ -837,6 +949,13 @@ class Store:
         """Every row of every table but the counters, in insertion order: to check that nothing changed."""
         return {table: [tuple(row) for row in self.db.execute(f"SELECT * FROM {table} ORDER BY rowid")]
                 for table in ("sweeps", "jobs", "attempts", "results", "generations", "trials")}
+
+
+def as_export_mapping(doc: Any, path: str, keys: set[str]) -> dict[str, Any]:
+    """A mapping with exactly ``keys``."""
+    if not isinstance(doc, dict) or set(doc) != keys:
+        raise JobError(path, f"must be a mapping of exactly {', '.join(sorted(keys))}")
+    return doc
 
 
 class CoordinatorLock:

@@ -165,3 +165,72 @@ def test_compare_matches_two_sweeps_by_point_and_names_what_differs(cluster):
     assert csv_lines[0].startswith("rewards.r1,rewards.r3,F[1],F_sd[1]") and len(csv_lines) == 5
     proc = wsweep("compare", str(one), "--db", cluster.db)
     assert proc.returncode == 2 and "two or more sweeps" in proc.stderr
+
+
+def _same_results(a: dict, b: dict) -> None:
+    """Two results documents equal but for ids (jobs get new ids on import)."""
+    def strip(doc: dict) -> dict:
+        rows = [{k: v for k, v in row.items() if k != "job_ids"} for row in doc["rows"]]
+        return {**{k: v for k, v in doc.items() if k not in ("sweep", "rows", "failed")}, "rows": rows}
+    assert strip(a) == strip(b)
+
+
+def test_export_and_import_move_a_sweep_exactly_and_delete_removes_one(cluster, tmp_path):
+    cluster.start_coordinator()
+    cluster.start_worker()
+    grid = cluster.submit(tiny_grid(replicates=2))
+    ga = cluster.submit({"name": "small-ga", "kind": "ga", "world": {"size": 8, "food": 3}, "replicates": 1,
+                         "training": {"q_steps": 2000, "w_steps": 2000, "test_steps": 500},
+                         "ga": {"population": 4, "generations": 2, "genes": {"r1": [0, 1], "r3": [0, 1]}}})
+    cluster.wait_done(grid)
+    cluster.wait_done(ga, 120)
+    other = tmp_path / "other.db"
+    for sweep in (grid, ga):  # exported from the store a coordinator is serving, read-only
+        out = tmp_path / f"sweep{sweep}.json"
+        wsweep("export", str(sweep), "--out", str(out), "--db", cluster.db, check=True)
+        assert "imported as sweep" in wsweep("import", str(out), "--db", str(other), check=True).stdout
+    for old, new in ((grid, 1), (ga, 2)):
+        before = json.loads(wsweep("results", str(old), "--json", "--db", cluster.db, check=True).stdout)
+        after = json.loads(wsweep("results", str(new), "--json", "--db", str(other), check=True).stdout)
+        _same_results(before, after)
+        assert after["sweep"]["state"] == "done" and after["generations"] == before["generations"]
+    proc = wsweep("import", str(tmp_path / f"sweep{grid}.json"), "--db", cluster.db)  # its coordinator runs
+    assert proc.returncode == 1 and "is served by another coordinator" in proc.stderr, proc.stderr
+
+    refused = wsweep("delete", str(grid), *cluster.connect_args)
+    assert refused.returncode == 2 and "--yes" in refused.stderr
+    assert "deleted" in wsweep("delete", str(grid), "--yes", *cluster.connect_args, check=True).stdout
+    assert [s["id"] for s in cluster.service.status(None)["sweeps"]] == [ga]
+    with Store(cluster.db, readonly=True) as store:
+        assert store.jobs_with_results(grid) == [] and store.results_per_job(grid) == {}
+    running = cluster.submit(slow_grid(4))
+    proc = wsweep("delete", str(running), "--yes", *cluster.connect_args)
+    assert proc.returncode == 2 and "it cannot be deleted" in proc.stderr, proc.stderr
+
+
+def test_a_tampered_export_is_refused_naming_the_field_and_nothing_is_written(cluster, tmp_path):
+    cluster.start_coordinator()
+    cluster.start_worker()
+    sweep = cluster.submit(tiny_grid())
+    cluster.wait_done(sweep)
+    out = tmp_path / "sweep.json"
+    wsweep("export", str(sweep), "--out", str(out), "--db", cluster.db, check=True)
+    doc = json.loads(out.read_text())
+    body = json.loads(doc["results"][0]["body"])
+    cases = [
+        ({**doc, "format": "other"}, "export.format"),
+        ({**doc, "jobs": [{**doc["jobs"][0], "evil); DROP TABLE jobs; --": 1}, *doc["jobs"][1:]]}, "export.jobs[0]"),
+        ({**doc, "results": [{**doc["results"][0], "body": json.dumps({**body, "F": body["F"] + 1})},
+                             *doc["results"][1:]]}, "export.results[0].body"),
+        ({**doc, "attempts": [{**doc["attempts"][0], "job_id": 10**6}, *doc["attempts"][1:]]},
+         "export.attempts[0].job_id"),
+        ({**doc, "sweep": {**doc["sweep"], "name": ["not", "a", "string"]}}, "export.sweep[0].name"),
+    ]
+    target = tmp_path / "target.db"
+    for bad, field in cases:
+        path = tmp_path / "bad.json"
+        path.write_text(json.dumps(bad))
+        proc = wsweep("import", str(path), "--db", str(target))
+        assert proc.returncode == 2 and field in proc.stderr, (field, proc.stderr)
+    with Store(str(target), readonly=True) as store:
+        assert store.sweeps() == []

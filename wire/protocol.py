@@ -477,10 +477,10 @@ class JobRequest(Message):
 
 @dataclass(frozen=True)
 class ManageRequest(Message):
-    """A user steers a sweep: cancel, pause, resume or retry it."""
+    """A user steers a sweep: cancel, pause, resume, retry or delete it."""
 
     WHAT: ClassVar[str] = "manage"
-    ACTIONS: ClassVar[tuple[str, ...]] = ("cancel", "pause", "resume", "retry")
+    ACTIONS: ClassVar[tuple[str, ...]] = ("cancel", "pause", "resume", "retry", "delete")
     action: str
     sweep: int | str
 

@@ -1,4 +1,4 @@
-"""``wsweep cancel|pause|resume|retry SWEEP``: steer a sweep on a running coordinator.
+"""``wsweep cancel|pause|resume|retry|delete SWEEP``: steer a sweep on a running coordinator.
 
 Each is one transition of the store, made by the coordinator in one transaction
 (:meth:`coordinator.store.Store.cancel_sweep` and its siblings); a coordinator
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 
+from wcore.validate import JobError
 from wire.zconf import add_zenoh_arguments, options_from_args
 from wsweep.client import RemoteService, connect, parse_sweep_ref
 
@@ -20,6 +21,8 @@ ACTIONS = {
     "pause": ("hold a sweep: no new leases until it is resumed; leased jobs finish and are stored", "paused"),
     "resume": ("let a paused sweep lease again, from where it was", "resumed"),
     "retry": ("queue a grid sweep's failed jobs again with fresh attempts; the rest is untouched", "retried"),
+    "delete": ("remove a sweep that ended (done, failed or cancelled) with its jobs and results, for good",
+               "deleted"),
 }
 
 
@@ -29,12 +32,17 @@ def add_parser(sub: argparse._SubParsersAction, action: str) -> None:
                             "which makes the change in one transaction of its store.",
                             epilog=f"example: wsweep {action} 3 --connect tcp/HOST:7447 -c user.json5")
     parser.add_argument("sweep", metavar="SWEEP", help="a sweep id or 'latest'")
+    if action == "delete":
+        parser.add_argument("--yes", action="store_true", help="yes, remove it and its results for good")
     add_zenoh_arguments(parser)
     parser.set_defaults(run=lambda args: run(args, action))
 
 
 def run(args: argparse.Namespace, action: str) -> int:
     ref = parse_sweep_ref(args.sweep)
+    if action == "delete" and not args.yes:
+        raise JobError("--yes", f"deleting sweep {args.sweep} removes its jobs and results for good: "
+                       "add --yes (wsweep export keeps a copy)")
     with connect(options_from_args(args)) as session:
         reply = RemoteService(session).manage(action, ref)
     print(f"sweep {reply['sweep_id']} {ACTIONS[action][1]}: {reply['jobs']} job(s) moved; now {reply['state']}")
