@@ -23,12 +23,16 @@ from __future__ import annotations
 import argparse
 import signal
 import statistics
+import sys
 import threading
 import time
 import urllib.request
+from pathlib import Path
 
-from bench.service import machine, span, tiny_grid, with_cluster
 from wsweep.cluster import LocalCluster, wait_for
+
+sys.path.insert(0, str(Path(__file__).parent))  # the service benchmark's helpers, run from anywhere
+from service import machine, span, tiny_grid, with_cluster  # noqa: E402
 
 
 def grid(points: int, name: str) -> dict:
