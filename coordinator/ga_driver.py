@@ -59,15 +59,36 @@ def advance(store: Store, sweep: Any, config: SweepConfig, now: float) -> bool:
             store.finish_sweep(sweep["id"], now)
             log.info("GA sweep %d finished after %d generations", sweep["id"], g + 1)
             return False
-        worst = min(known) if known else 0.0
-        population = [tuple(genome) for genome in json.loads(current["population"])]
-        children = ga.breed(
-            population, [worst if f is None else f for f in fitness], config.ga, None,
-            ga.generation_rng(config.ga.seed, g + 1),
-        )
-        queued = _insert_generation(store, config, sweep["id"], g + 1, children, now)
-    log.info("GA sweep %d: generation %d bred, %d new genomes", sweep["id"], g + 1, queued)
+        queued = _breed_next(store, config, sweep["id"], g, current["population"], fitness, now)
     return queued > 0
+
+
+def extend(store: Store, sweep: Any, config: SweepConfig, now: float) -> int:
+    """Give a GA more generations (in one transaction): a GA that had finished breeds on from its
+    last generation with ``generation_rng(seed, g + 1)``, as a GA of that many generations would
+    have.  Returns the genomes queued."""
+    current = store.generations(sweep["id"])[-1]
+    with store.transaction():
+        store.replace_config(sweep["id"], config.to_dict(), config.n_jobs, sweep["materialized"])
+        if current["fitness"] is None:  # still evaluating: it breeds on by itself, now to more generations
+            return 0
+        return _breed_next(store, config, sweep["id"], current["generation"], current["population"],
+                           json.loads(current["fitness"]), now)
+
+
+def _breed_next(store: Store, config: SweepConfig, sweep_id: int, g: int, population_json: str,
+                fitness: list[float | None], now: float) -> int:
+    """Inside a transaction: generation ``g + 1`` bred from generation ``g`` and queued."""
+    known = [f for f in fitness if f is not None]
+    worst = min(known) if known else 0.0
+    population = [tuple(genome) for genome in json.loads(population_json)]
+    children = ga.breed(
+        population, [worst if f is None else f for f in fitness], config.ga, None,
+        ga.generation_rng(config.ga.seed, g + 1),
+    )
+    queued = _insert_generation(store, config, sweep_id, g + 1, children, now)
+    log.info("GA sweep %d: generation %d bred, %d new genomes", sweep_id, g + 1, queued)
+    return queued
 
 
 def _insert_generation(store: Store, config: SweepConfig, sweep_id: int, g: int,

@@ -11,6 +11,7 @@ coordinator's memory nor the queue grows with the size of the grid.
 from __future__ import annotations
 
 import itertools
+import json
 import logging
 from typing import Any
 
@@ -67,3 +68,30 @@ def _queue_chunk(store: Store, config: SweepConfig, sweep_id: int, first: int, n
         now,
     )
     store.set_materialized(sweep_id, last)
+
+
+def extend(store: Store, sweep: Any, config: SweepConfig, now: float) -> tuple[int, int]:
+    """Grow a grid to ``config`` (more replicates, more values on its axes) in one transaction.
+
+    A job is its point and seed: every job already stored is kept as it is (done, queued or
+    leased) and renumbered to its point's place in the larger grid's order; the jobs the
+    larger grid adds are queued.  So the sweep ends with the results a fresh sweep of the
+    larger config gives.  Returns (jobs added, jobs kept).
+    """
+    with store.transaction():
+        kept = store.job_keys(sweep["id"])
+        index = {json.dumps(params, sort_keys=True): k for k, params in enumerate(config.grid_points())}
+        store.renumber_points(sweep["id"], {job: index[json.dumps(json.loads(params), sort_keys=True)]
+                                            for job, _, _, params in kept})
+        have = {(index[json.dumps(json.loads(params), sort_keys=True)], replicate) for _, _, replicate, params in kept}
+        store.insert_jobs(
+            sweep["id"],
+            (NewJob(k, replicate, params, config.job(params, replicate).to_dict())
+             for k, params in enumerate(config.grid_points()) for replicate in range(config.replicates)
+             if (k, replicate) not in have),
+            config.retries + 1,
+            now,
+        )
+        store.replace_config(sweep["id"], config.to_dict(), config.n_jobs, config.n_points)
+    log.info("sweep %d extended to %d jobs (%d kept)", sweep["id"], config.n_jobs, len(kept))
+    return config.n_jobs - len(kept), len(kept)

@@ -47,6 +47,7 @@ import zenoh
 
 from coordinator import ga_driver, grid_driver
 from coordinator.documents import job_document, status_document, sweep_report
+from coordinator.lifecycle import SweepState
 from coordinator.store import CoordinatorLock, Store, StoreError
 from wcore import codec
 from wcore.job import Job
@@ -102,6 +103,7 @@ class Coordinator:
             p.KEY_RESULTS: self._on_results,
             p.KEY_JOB: self._on_job,
             p.KEY_MANAGE: self._on_manage,
+            p.KEY_EXTEND: self._on_extend,
         }
 
     def stop(self) -> None:
@@ -447,6 +449,48 @@ class Coordinator:
         state = self.store.sweep(sweep["id"])["state"]
         log.info("sweep %d: %s (%d jobs): now %s", sweep["id"], request.action, jobs, state)
         return p.ManageReply(sweep["id"], state, jobs)
+
+    def _on_extend(self, request: p.ExtendRequest) -> p.ExtendReply:
+        """Grow a grid (more replicates, values appended to its axes; the jobs it has are kept) or a GA
+        (more generations, bred on from its last one)."""
+        sweep = self._sweep(request.sweep)
+        if sweep["state"] not in (SweepState.RUNNING, SweepState.DONE):
+            raise JobError("sweep", f"sweep {sweep['id']} is {sweep['state']}: only a running or done sweep extends")
+        data = json.loads(sweep["config"])
+        if sweep["kind"] == "ga":
+            if request.generations is None or request.replicates is not None or request.axes:
+                raise JobError("--generations", f"sweep {sweep['id']} is a GA: it extends by more generations only")
+            if request.generations <= data["ga"]["generations"]:
+                raise JobError("--generations", f"must be more than the GA's {data['ga']['generations']}, "
+                               f"got {request.generations}")
+            data["ga"]["generations"] = request.generations
+            config = parse_sweep(data)
+            added = ga_driver.extend(self.store, sweep, config, self.clock())
+            self.configs[sweep["id"]] = config
+            self._wake()
+            return p.ExtendReply(sweep["id"], added, 0)
+        if sweep["kind"] != "grid" or request.generations is not None:
+            raise JobError("sweep", f"sweep {sweep['id']} is a {sweep['kind']} sweep: it extends by replicates "
+                           "and axis values only if a grid, by generations if a GA")
+        if request.replicates is not None:
+            if request.replicates < data.get("replicates", 1):
+                raise JobError("--replicates", f"must be at least the sweep's {data.get('replicates', 1)}, "
+                               f"got {request.replicates}")
+            data["replicates"] = request.replicates
+        for path, values in request.axes.items():
+            old = data["grid"].get(path)
+            if old is None:
+                raise JobError(f"grid.{path}",
+                               f"is not an axis of sweep {sweep['id']} (axes: {', '.join(data['grid'])})")
+            again = [v for v in values if v in old]
+            if again:
+                raise JobError(f"grid.{path}", f"already holds {again!r:.80}: extend appends new values")
+            data["grid"][path] = [*old, *values]
+        config = parse_sweep(data)
+        added, kept = grid_driver.extend(self.store, sweep, config, self.clock())
+        self.configs[sweep["id"]] = config
+        self._wake()
+        return p.ExtendReply(sweep["id"], added, kept)
 
     def _on_job(self, request: p.JobRequest) -> dict[str, Any]:
         return job_document(self.store, request.job_id)

@@ -500,6 +500,22 @@ class Store:
         row = self.db.execute("SELECT code_version FROM sweeps WHERE id = ?", (sweep_id,)).fetchone()
         return None if row is None else row[0]
 
+    def job_keys(self, sweep_id: int) -> list[tuple[int, int, int, str]]:
+        """Every job of a sweep as ``(id, point, replicate, params JSON)``."""
+        return [tuple(row) for row in self.db.execute(
+            "SELECT id, point, replicate, params FROM jobs WHERE sweep_id = ? ORDER BY id", (sweep_id,))]
+
+    def renumber_points(self, sweep_id: int, points: dict[int, int]) -> None:
+        """Inside a transaction: give jobs (by id) new point indices (the grid's order changed)."""
+        # Through negative numbers first: a job may take an index another still holds.
+        self.db.execute("UPDATE jobs SET point = -1 - point WHERE sweep_id = ?", (sweep_id,))
+        self.db.executemany("UPDATE jobs SET point = ? WHERE id = ?", [(p, job) for job, p in points.items()])
+
+    def replace_config(self, sweep_id: int, config: dict[str, Any], total: int, materialized: int | None) -> None:
+        """Inside a transaction: a sweep's config grown (``wsweep extend``); it runs again."""
+        self.db.execute("UPDATE sweeps SET config = ?, total = ?, materialized = ?, state = ?, finished = NULL"
+                        " WHERE id = ?", (json.dumps(config), total, materialized, SweepState.RUNNING, sweep_id))
+
     def set_materialized(self, sweep_id: int, points: int) -> None:
         """Inside a transaction: the grid's first ``points`` points now have their jobs stored."""
         self.db.execute("UPDATE sweeps SET materialized = ? WHERE id = ?", (points, sweep_id))

@@ -234,3 +234,60 @@ def test_a_tampered_export_is_refused_naming_the_field_and_nothing_is_written(cl
         assert proc.returncode == 2 and field in proc.stderr, (field, proc.stderr)
     with Store(str(target), readonly=True) as store:
         assert store.sweeps() == []
+
+
+def test_extend_keeps_what_is_done_and_ends_as_a_fresh_larger_sweep(cluster):
+    """More seeds and a value appended to the last axis (so the points already stored are
+    renumbered): the extended sweep's results equal a fresh sweep of the larger config, bit for
+    bit, and no job already done ran again."""
+    cluster.start_coordinator()
+    cluster.start_worker()
+    small = cluster.submit(tiny_grid(name="small"))
+    cluster.wait_done(small)
+    out = wsweep("extend", str(small), "--replicates", "2", "--set", "grid.rewards.r3=[0.9]",
+                 *cluster.connect_args, check=True).stdout
+    assert f"sweep {small} extended: 8 job(s) added, 4 kept" in out, out
+    status = cluster.wait_done(small)
+    assert status["total"] == 12 and status["counts"]["done"] == 12
+    fresh = cluster.submit(tiny_grid(name="small", replicates=2,
+                                     grid={"rewards.r1": [0.3, 0.7], "rewards.r3": [0.1, 0.5, 0.9]}))
+    cluster.wait_done(fresh)
+    extended, larger = cluster.service.results(small), cluster.service.results(fresh)
+    assert [{k: v for k, v in row.items() if k != "job_ids"} for row in extended["rows"]] == \
+        [{k: v for k, v in row.items() if k != "job_ids"} for row in larger["rows"]]
+    with Store(cluster.db, readonly=True) as store:
+        stored = [a for a in store.attempts() if a["outcome"] == "stored"
+                  and a["job_id"] in {row["id"] for row in store.jobs_with_results(small)}]
+    assert len(stored) == 12  # each of the 12 jobs stored once: the first 4 were not run again
+    assert_each_done_job_exact(cluster.db, small)
+    for args, message in ((["--replicates", "1"], "must be at least the sweep's 2"),
+                          (["--set", "grid.rewards.r3=[0.5]"], "already holds [0.5]"),
+                          (["--set", "grid.world.size=[9]"], "is not an axis"),
+                          ([], "name more replicates")):
+        proc = wsweep("extend", str(small), *args, *cluster.connect_args)
+        assert proc.returncode == 2 and message in proc.stderr, (args, proc.stderr)
+
+
+def test_a_ga_given_more_generations_evolves_as_a_longer_ga(cluster):
+    cluster.start_coordinator()
+    cluster.start_worker()
+
+    def ga(generations: int) -> dict:
+        return {"name": "ga", "kind": "ga", "seed": 2, "world": {"size": 8, "food": 3},
+                "training": {"q_steps": 2000, "w_steps": 2000, "test_steps": 500},
+                "ga": {"population": 4, "generations": generations, "genes": {"r1": [0, 1], "r3": [0, 1]}}}
+
+    short = cluster.submit(ga(2))
+    cluster.wait_done(short, 120)
+    out = wsweep("extend", str(short), "--generations", "4", *cluster.connect_args, check=True).stdout
+    assert f"sweep {short} extended" in out
+    cluster.wait_done(short, 120)
+    longer = cluster.submit(ga(4))
+    cluster.wait_done(longer, 120)
+    grown, fresh = cluster.service.results(short), cluster.service.results(longer)
+    assert len(grown["generations"]) == 4 and grown["generations"] == fresh["generations"]
+    with Store(cluster.db, readonly=True) as store:
+        populations = [[g["population"] for g in store.generations(s)] for s in (short, longer)]
+    assert populations[0] == populations[1]
+    proc = wsweep("extend", str(short), "--generations", "3", *cluster.connect_args)
+    assert proc.returncode == 2 and "must be more than the GA's 4" in proc.stderr, proc.stderr

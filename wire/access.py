@@ -12,7 +12,7 @@ coordinator   everything under ``wsweep/**`` (its own session: Zenoh does not
               check a router's local session; no other identity may serve)
 worker        query lease, renew, result, release; hold a liveliness token
               under ``wsweep/workers/*``; subscribe to ``wsweep/wake``
-user          query submit, status, results, job, manage (cancel, pause, resume, retry)
+user          query submit, status, results, job, manage (cancel, pause, resume, retry, delete), extend
 ============  ==============================================================
 
 Everything else is denied (``default_permission: deny``), so nobody but the
@@ -35,7 +35,7 @@ from wire import protocol as p
 
 ROLES = ("coordinator", "worker", "user")
 WORKER_QUERIES = (p.KEY_LEASE, p.KEY_RENEW, p.KEY_RESULT, p.KEY_RELEASE)
-USER_QUERIES = (p.KEY_SUBMIT, p.KEY_STATUS, p.KEY_RESULTS, p.KEY_JOB, p.KEY_MANAGE)
+USER_QUERIES = (p.KEY_SUBMIT, p.KEY_STATUS, p.KEY_RESULTS, p.KEY_JOB, p.KEY_MANAGE, p.KEY_EXTEND)
 
 
 def access_control() -> dict[str, Any]:

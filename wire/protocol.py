@@ -20,6 +20,7 @@ wsweep/status          query       user -> coordinator      StatusRequest -> a s
 wsweep/results         query       user -> coordinator      ResultsRequest -> a results document
 wsweep/job             query       user -> coordinator      JobRequest -> a job document
 wsweep/manage          query       user -> coordinator      ManageRequest -> ManageReply
+wsweep/extend          query       user -> coordinator      ExtendRequest -> ExtendReply
 =====================  ==========  =======================  ==============================================
 
 Each message type below is encoded (:meth:`Message.encode`) and decoded
@@ -52,6 +53,7 @@ KEY_STATUS = f"{PREFIX}/status"
 KEY_RESULTS = f"{PREFIX}/results"
 KEY_JOB = f"{PREFIX}/job"
 KEY_MANAGE = f"{PREFIX}/manage"
+KEY_EXTEND = f"{PREFIX}/extend"
 
 VERSION = 1
 #: Largest request the coordinator reads; larger ones are rejected unread.
@@ -509,6 +511,44 @@ class ManageReply(Message):
         return cls(get_int(m, "sweep_id", cls.WHAT, 1), get_str(m, "state", cls.WHAT), get_int(m, "jobs", cls.WHAT))
 
 
+@dataclass(frozen=True)
+class ExtendRequest(Message):
+    """A user grows a sweep: a grid by more seeds a point or more values on its axes (appended), a GA
+    by more generations."""
+
+    WHAT: ClassVar[str] = "extend"
+    sweep: int | str
+    replicates: int | None = None
+    axes: dict[str, list[Any]] = dataclasses.field(default_factory=dict)
+    generations: int | None = None
+
+    @classmethod
+    def parse(cls, m: dict[str, Any]) -> ExtendRequest:
+        sweep = get_sweep_ref(m, cls.WHAT)
+        if sweep is None:
+            raise ProtocolError(f"{cls.WHAT}.sweep: expected a sweep id or 'latest', got null")
+        replicates = get_int(m, "replicates", cls.WHAT, 1, 10_000) if m.get("replicates") is not None else None
+        generations = get_int(m, "generations", cls.WHAT, 1, 10**6) if m.get("generations") is not None else None
+        axes = m.get("axes", {})
+        if not isinstance(axes, dict) or not all(isinstance(k, str) and isinstance(v, list) for k, v in axes.items()):
+            raise ProtocolError(f"{cls.WHAT}.axes: expected a mapping of grid paths to lists of values")
+        if replicates is None and generations is None and not axes:
+            raise ProtocolError(f"{cls.WHAT}: name more replicates, more values on an axis, or more generations")
+        return cls(sweep, replicates, axes, generations)
+
+
+@dataclass(frozen=True)
+class ExtendReply(Message):
+    WHAT: ClassVar[str] = "extend reply"
+    sweep_id: int
+    added: int
+    kept: int
+
+    @classmethod
+    def parse(cls, m: dict[str, Any]) -> ExtendReply:
+        return cls(get_int(m, "sweep_id", cls.WHAT, 1), get_int(m, "added", cls.WHAT), get_int(m, "kept", cls.WHAT))
+
+
 #: The request type served on each query key.
 REQUESTS: dict[str, type[Message]] = {
     KEY_LEASE: LeaseRequest,
@@ -520,6 +560,7 @@ REQUESTS: dict[str, type[Message]] = {
     KEY_RESULTS: ResultsRequest,
     KEY_JOB: JobRequest,
     KEY_MANAGE: ManageRequest,
+    KEY_EXTEND: ExtendRequest,
 }
 
 #: The payload of a wake put.

@@ -21,7 +21,7 @@ from wsweep.client import ServiceError
 
 #: The subcommands, in the order ``wsweep --help`` lists them.
 COMMANDS = ("train", "run", "coordinator", "worker", "submit", "status", "results", "cancel", "pause", "resume",
-            "retry", "delete", "compare", "export", "import", "show", "plot", "replay", "dashboard")
+            "retry", "extend", "delete", "compare", "export", "import", "show", "plot", "replay", "dashboard")
 
 
 class UsageError(Exception):

@@ -60,6 +60,11 @@ class RemoteService:
     def job(self, job_id: int) -> dict[str, Any]:
         return self.request(p.KEY_JOB, p.JobRequest(job_id))
 
+    def extend(self, sweep: int | str, replicates: int | None, axes: dict[str, list[Any]],
+               generations: int | None = None) -> dict[str, Any]:
+        """Grow a grid (more replicates, more values on its axes) or a GA (more generations)."""
+        return self.request(p.KEY_EXTEND, p.ExtendRequest(sweep, replicates, axes, generations))
+
     def manage(self, action: str, sweep: int | str) -> dict[str, Any]:
         """Cancel, pause, resume or retry a sweep; the reply says its state now."""
         return self.request(p.KEY_MANAGE, p.ManageRequest(action, sweep))

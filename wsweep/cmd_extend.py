@@ -1,0 +1,50 @@
+"""``wsweep extend``: a grid grown by more seeds a point or more axis values, a GA by more generations."""
+
+from __future__ import annotations
+
+import argparse
+
+from wcore.config import load_yaml
+from wcore.validate import JobError
+from wire.zconf import add_zenoh_arguments, options_from_args
+from wsweep.client import RemoteService, connect, parse_sweep_ref
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser(
+        "extend",
+        help="grow a grid (more seeds a point, more values on its axes) or a GA (more generations); what is "
+        "done is kept",
+        description="Grow a running or finished grid sweep: more replicates a point, or values appended to its "
+        "axes. A job is its point and seed, so every job already stored is kept (not run again) and only the "
+        "new ones are queued: the sweep ends with the results of a fresh sweep of the larger config. A GA "
+        "given more generations breeds on from its last one, as a GA of that many generations would have.",
+        epilog="example: wsweep extend 3 --replicates 5 --set 'grid.rewards.r1=[1.1, 1.3]' --connect tcp/HOST:7447",
+    )
+    parser.add_argument("sweep", metavar="SWEEP", help="a sweep id or 'latest'")
+    parser.add_argument("--replicates", type=int, metavar="N", help="seeds a point from now on (at least as many)")
+    parser.add_argument("--generations", type=int, metavar="N", help="a GA's generations from now on (more)")
+    parser.add_argument("--set", dest="axes", action="append", default=[], metavar="grid.PATH=[VALUES]",
+                        help="values to append to an axis, e.g. 'grid.rewards.r1=[1.1, 1.3]' (repeatable)")
+    add_zenoh_arguments(parser)
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    ref = parse_sweep_ref(args.sweep)
+    axes = {}
+    for item in args.axes:
+        path, sep, text = item.partition("=")
+        if not sep or not path.startswith("grid.") or len(path) <= len("grid."):
+            raise JobError("--set", f"expects grid.PATH=[VALUES], got {item!r:.80}")
+        values = load_yaml(text, "--set")
+        if not isinstance(values, list) or not values:
+            raise JobError("--set", f"{path}: expects a non-empty list of values, got {text!r:.80}")
+        axes[path.removeprefix("grid.")] = values
+    if args.replicates is None and args.generations is None and not axes:
+        raise JobError("--replicates", "name more replicates, more values with --set grid.PATH=[VALUES], "
+                       "or (a GA) more --generations")
+    with connect(options_from_args(args)) as session:
+        reply = RemoteService(session).extend(ref, args.replicates, axes, args.generations)
+    print(f"sweep {reply['sweep_id']} extended: {reply['added']} job(s) added, {reply['kept']} kept")
+    return 0
