@@ -104,6 +104,8 @@ def test_retry_runs_the_failed_jobs_again_and_leaves_the_rest(cluster):
     cluster.start_worker()
     out = steer(cluster, "retry", sweep)
     assert "1 job(s) moved" in out, out
+    cluster.kill(cluster.coordinator, signal.SIGKILL)  # the retry is committed: it survives
+    cluster.start_coordinator()
     status = cluster.wait_done(sweep)
     assert status["counts"]["failed"] == 0 and status["counts"]["done"] == 4
     with Store(cluster.db, readonly=True) as store:
@@ -291,3 +293,31 @@ def test_a_ga_given_more_generations_evolves_as_a_longer_ga(cluster):
     assert populations[0] == populations[1]
     proc = wsweep("extend", str(short), "--generations", "3", *cluster.connect_args)
     assert proc.returncode == 2 and "must be more than the GA's 4" in proc.stderr, proc.stderr
+
+
+def test_every_transition_survives_a_coordinator_killed_right_after_it(cluster):
+    """Each command's change is one committed transaction: SIGKILL the coordinator the moment the
+    command returns, start it again on the store, and the change is there and carried on."""
+    def restart() -> None:
+        cluster.kill(cluster.coordinator, signal.SIGKILL)
+        cluster.start_coordinator()
+
+    cluster.start_coordinator()
+    cluster.start_worker()
+    stopped = cluster.submit(slow_grid(6, name="stopped"))
+    wait_for(lambda: cluster.sweep_status(stopped)["counts"]["done"] >= 1, 120, 0.1, "a first result")
+    steer(cluster, "cancel", stopped)
+    restart()
+    assert cluster.sweep_status(stopped)["state"] == "cancelled"
+
+    grown = cluster.submit(tiny_grid(name="grown"))
+    cluster.wait_done(grown)
+    wsweep("extend", str(grown), "--replicates", "2", *cluster.connect_args, check=True)
+    restart()
+    status = cluster.wait_done(grown)
+    assert status["total"] == 8 and status["counts"]["done"] == 8
+    assert_each_done_job_exact(cluster.db, grown)
+
+    wsweep("delete", str(stopped), "--yes", *cluster.connect_args, check=True)
+    restart()
+    assert stopped not in [s["id"] for s in cluster.service.status(None)["sweeps"]]
