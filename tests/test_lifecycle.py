@@ -137,9 +137,11 @@ def test_a_tiny_sweep_behind_a_huge_one_is_not_starved(cluster):
     tiny = cluster.submit(tiny_grid(name="tiny", grid={"rewards.r1": [0.3, 0.7]}))
     cluster.start_worker()
     cluster.wait_done(tiny, 60)
-    done = cluster.sweep_status(huge)["counts"]["done"]
-    assert done < 100, f"the huge sweep had {done} of 300 jobs done when the tiny one ended"
     cluster.wait_done(huge, 120)
+    with Store(cluster.db, readonly=True) as store:  # when each result was stored, not when we looked
+        tiny_end = max(row["stored"] for row in store.jobs_with_results(tiny))
+        before = sum(row["stored"] <= tiny_end for row in store.jobs_with_results(huge))
+    assert before < 100, f"the huge sweep had {before} of 300 jobs done when the tiny one ended"
     assert_each_done_job_exact(cluster.db, tiny)
 
 
