@@ -437,8 +437,9 @@ class Coordinator:
                            "generations were bred from the jobs as they ended, failures included)")
         if request.action == "delete":
             jobs = self.store.delete_sweep(sweep["id"])
+            # SQLite may give its id to the next sweep: nothing remembered of this one may apply.
             self.configs.pop(sweep["id"], None)
-            self.shape_jobs.pop(sweep["id"], None)
+            self.shape_jobs = {key: value for key, value in self.shape_jobs.items() if key[0] != sweep["id"]}
             log.info("sweep %d: deleted (%d jobs)", sweep["id"], jobs)
             return p.ManageReply(sweep["id"], "deleted", jobs)
         transition = {"cancel": self.store.cancel_sweep, "pause": self.store.pause_sweep,

@@ -323,3 +323,20 @@ def test_every_transition_survives_a_coordinator_killed_right_after_it(cluster):
     wsweep("delete", str(stopped), "--yes", *cluster.connect_args, check=True)
     restart()
     assert stopped not in [s["id"] for s in cluster.service.status(None)["sweeps"]]
+
+
+def test_a_sweep_that_takes_a_deleted_sweeps_id_is_checked_against_its_own_jobs(cluster):
+    """SQLite gives the next sweep the id of the newest one deleted: nothing the coordinator
+    remembered of the deleted sweep (its config, the shape its results must have) may apply."""
+    cluster.start_coordinator()
+    cluster.start_worker()
+    first = cluster.submit(tiny_grid())
+    cluster.wait_done(first)
+    wsweep("delete", str(first), "--yes", *cluster.connect_args, check=True)
+    alone = cluster.submit(tiny_grid(agents=[{"name": "food", "senses": ["i", "f"],
+                                              "rewards": {"picked_up_food": "r1"}}],
+                                     grid={"rewards.r1": [0.3, 0.7]}))
+    assert alone == first  # the id comes back
+    status = cluster.wait_done(alone, 60)
+    assert status["counts"]["done"] == 2 and status["counts"]["failed"] == 0, status
+    assert_each_done_job_exact(cluster.db, alone)
