@@ -81,9 +81,9 @@ def extend(store: Store, sweep: Any, config: SweepConfig, now: float) -> tuple[i
     with store.transaction():
         kept = store.job_keys(sweep["id"])
         index = {json.dumps(params, sort_keys=True): k for k, params in enumerate(config.grid_points())}
-        store.renumber_points(sweep["id"], {job: index[json.dumps(json.loads(params), sort_keys=True)]
-                                            for job, _, _, params in kept})
-        have = {(index[json.dumps(json.loads(params), sort_keys=True)], replicate) for _, _, replicate, params in kept}
+        points = {job: index[json.dumps(json.loads(params), sort_keys=True)] for job, _, _, params in kept}
+        store.renumber_points(sweep["id"], points)
+        have = {(points[job], replicate) for job, _, replicate, _ in kept}
         store.insert_jobs(
             sweep["id"],
             (NewJob(k, replicate, params, config.job(params, replicate).to_dict())

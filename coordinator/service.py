@@ -8,8 +8,8 @@ writer.  A lease, renewal or release is one transaction; result messages
 waiting together (up to :data:`GROUP_COMMIT`) are stored in one transaction,
 each message in a savepoint of its own, and each is answered only after that
 commits: one fsync serves them all, and nothing is acknowledged before it is
-durable.  Between messages the
-same thread ends lapsed leases and advances sweeps (:meth:`tick`).
+durable.  Between messages the same thread ends lapsed leases and advances
+sweeps (:meth:`tick`).
 
 What the coordinator promises against faults and hostile peers:
 

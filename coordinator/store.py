@@ -951,11 +951,6 @@ class Store:
             (JobState.LEASED, beyond, worker, worker),
         )]
 
-    def lease_holders(self) -> set[str]:
-        """The workers holding leases now."""
-        return {row[0] for row in self.db.execute("SELECT DISTINCT worker FROM jobs WHERE state = ?",
-                                                  (JobState.LEASED,))}
-
     def first_lease_time(self, sweep_id: int) -> float | None:
         """When the sweep's first job was first leased."""
         return self.db.execute("SELECT MIN(a.started) FROM attempts a JOIN jobs j ON j.id = a.job_id"

@@ -85,16 +85,15 @@ def _sized(outcome: p.Outcome) -> tuple[p.Outcome, int]:
         bad = ", ".join(f"{name} = {outcome.result[name]}" for name in ("F", "P", "fitness", "seconds",
                                                                          "steps_per_second")
                         if not math.isfinite(outcome.result[name]))
-        outcome = p.Outcome(outcome.lease, outcome.job_id,
-                            error=f"the result holds numbers that are not finite ({bad or 'in its tables'}): "
-                                  "the job cannot be scored (are the fitness weights too large?)")
-        return outcome, len(json.dumps(outcome.fields()))
-    if size > SEND_BUDGET:
-        outcome = p.Outcome(outcome.lease, outcome.job_id,
-                            error=f"the result is {size} bytes encoded, more than a result message may carry "
-                                  f"({SEND_BUDGET} bytes); a job this large cannot be stored")
-        size = len(json.dumps(outcome.fields()))
-    return outcome, size
+        error = (f"the result holds numbers that are not finite ({bad or 'in its tables'}): "
+                 "the job cannot be scored (are the fitness weights too large?)")
+    else:
+        if size <= SEND_BUDGET:
+            return outcome, size
+        error = (f"the result is {size} bytes encoded, more than a result message may carry "
+                 f"({SEND_BUDGET} bytes); a job this large cannot be stored")
+    outcome = p.Outcome(outcome.lease, outcome.job_id, error=error)
+    return outcome, len(json.dumps(outcome.fields()))
 
 
 def new_worker_id() -> str:

@@ -346,7 +346,7 @@ def _open(path: str) -> Store | None:
 def _holding(store: Store, procs: Processes) -> list[int]:
     """The worker slots whose process holds a lease now."""
     try:
-        leased = store.lease_holders()
+        leased = set(store.leases_held())
     except Exception:  # locked or mid-migration: ask again at the next poll
         return []
     return [slot for slot in procs.slots if procs.worker_id(slot) in leased]
