@@ -716,17 +716,15 @@ class Store:
         return acks
 
     def _attempts_of(self, leases: list[str]) -> dict[str, dict[str, Any]]:
-        """(Inside a transaction.) Each known lease's attempt with its job's state, current lease and sweep."""
-        found: dict[str, dict[str, Any]] = {}
-        for k in range(0, len(leases), 500):  # SQLite's limit on bound parameters is far above a batch
-            chunk = leases[k:k + 500]
-            for row in self.db.execute(
-                "SELECT a.lease, a.job_id, a.worker, a.outcome, j.state, j.lease AS current, j.sweep_id"
-                f" FROM attempts a JOIN jobs j ON j.id = a.job_id WHERE a.lease IN ({','.join('?' * len(chunk))})",
-                chunk,
-            ):
-                found[row["lease"]] = dict(row)
-        return found
+        """(Inside a transaction.) Each known lease's attempt with its job's state, current lease and sweep.
+
+        One query: a batch holds at most ``MAX_BATCH`` leases, far below SQLite's limit on parameters.
+        """
+        return {row["lease"]: dict(row) for row in self.db.execute(
+            "SELECT a.lease, a.job_id, a.worker, a.outcome, j.state, j.lease AS current, j.sweep_id"
+            f" FROM attempts a JOIN jobs j ON j.id = a.job_id WHERE a.lease IN ({','.join('?' * len(leases))})",
+            leases,
+        )}
 
     def fail_refused(self, worker: str, refused: list[tuple[str, int, str]], now: float | None = None) -> None:
         """Outcomes refused for good, as ``(lease, job_id, reason)``: each fails its attempt with the
