@@ -1,10 +1,12 @@
 """A real worker process whose job function raises for chosen jobs, and runs the others.
 
-``python -m tests.raising_worker --connect ENDPOINT --fail-if PATH=VALUE ...``
+``python -m tests.raising_worker --connect ENDPOINT --fail-if PATH=VALUE ... [--send-budget BYTES]``
 opens a Zenoh client session and runs :class:`worker.loop.Worker` over it with
 ``run_job`` replaced: a job whose spec (``Job.to_dict()``) has every ``PATH``
 (dotted, list indices as numbers) equal to its ``VALUE`` (JSON) raises
 :class:`PoisonedJobError`; every other job runs ``wcore.train.run_job``.
+``--send-budget`` lowers the bytes of outcomes a result message may carry (so a
+test can make a result too large to send without computing a huge one).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import zenoh
 from wcore.job import Job, Result
 from wcore.train import run_job
 from wire.zconf import ZenohOptions
+from worker import loop
 from worker.loop import Worker
 
 
@@ -35,7 +38,7 @@ def lookup(spec: Any, path: str) -> Any:
 def poisoned_run_job(conditions: list[tuple[str, Any]]):
     def run(job: Job) -> Result:
         spec = job.to_dict()
-        if all(lookup(spec, path) == value for path, value in conditions):
+        if conditions and all(lookup(spec, path) == value for path, value in conditions):
             raise PoisonedJobError(f"this job always fails: {', '.join(f'{p}={v}' for p, v in conditions)}")
         return run_job(job)
 
@@ -46,7 +49,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--connect", required=True)
     parser.add_argument("--fail-if", action="append", default=[], metavar="PATH=VALUE")
+    parser.add_argument("--send-budget", type=int)
     args = parser.parse_args()
+    if args.send_budget is not None:
+        loop.SEND_BUDGET = args.send_budget
     conditions = [(path, json.loads(value)) for path, _, value in (c.partition("=") for c in args.fail_if)]
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s[%(process)d] %(message)s")
     options = ZenohOptions(mode="client", connect=[args.connect], multicast_scouting=False, wait_for_router=True)

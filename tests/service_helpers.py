@@ -47,9 +47,12 @@ def tiny_grid(**extra: Any) -> dict[str, Any]:
     return config
 
 
-def start_raising_worker(cluster: Cluster, *conditions: str) -> subprocess.Popen:
-    """A worker process (``tests/raising_worker.py``) whose jobs matching every ``PATH=VALUE`` raise."""
+def start_raising_worker(cluster: Cluster, *conditions: str, send_budget: int | None = None) -> subprocess.Popen:
+    """A worker process (``tests/raising_worker.py``) whose jobs matching every ``PATH=VALUE`` raise
+    (and whose result messages carry at most ``send_budget`` bytes of outcomes, if given)."""
     args = [arg for condition in conditions for arg in ("--fail-if", condition)]
+    if send_budget is not None:
+        args += ["--send-budget", str(send_budget)]
     with open(cluster.tmp / "raising.log", "ab") as log:
         worker = subprocess.Popen([sys.executable, "-m", "tests.raising_worker", "--connect", cluster.endpoint, *args],
                                   cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)

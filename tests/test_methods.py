@@ -8,11 +8,11 @@ import sys
 import numpy as np
 import pytest
 
-from wcore import codec
+from wcore import codec, kernel
 from wcore.config import job_from_config
 from wcore.job import ACTION_METHODS, COMPROMISE, METHOD_TABLES, METHODS, Job, Result, table_shape
 from wcore.rng import Rng
-from wcore.selection import RULES, Final, Rule, _negotiate_all, negotiate, reference
+from wcore.selection import RULES, Final, Rule, _negotiate_all, first_max_agent, negotiate, reference
 from wcore.sweep import parse_sweep
 from wcore.train import run_job, trace_test
 from wcore.validate import JobError
@@ -22,6 +22,7 @@ from wsweep.client import LocalService
 
 from .test_viz import make_store, wsweep
 from .test_wcore_engines import ODD_AGENTS, small
+from .test_wire import old_form
 
 COLLECTIONS = {"three agents (paper)": None, **ODD_AGENTS}
 
@@ -64,15 +65,16 @@ def test_same_q_phase_for_every_method():
     results = {m: run_job(method_job(m, training={"w_steps": 0})) for m in METHODS}
     first = results["w-learning"]
     for method, result in results.items():
-        assert result.Q == first.Q, method
-        assert result.visits == first.visits, method
+        assert result.to_dict()["Q"] == first.to_dict()["Q"], method
+        assert result.to_dict()["visits"] == first.to_dict()["visits"], method
     # and the reference agrees for a method with its own draws
-    assert run_job(method_job("negotiated-w-learning", training={"w_steps": 0}), "reference").Q == first.Q
+    reference = run_job(method_job("negotiated-w-learning", training={"w_steps": 0}), "reference")
+    assert reference.to_dict()["Q"] == first.to_dict()["Q"]
 
 
 def test_methods_differ_after_phase_2():
     results = {m: run_job(method_job(m)) for m in METHODS}
-    assert len({r.Q for r in results.values()}) == len(METHODS)
+    assert len({json.dumps(r.to_dict()["Q"]) for r in results.values()}) == len(METHODS)
 
 
 # --- the rules on hand-made tables ---------------------------------------------------
@@ -137,7 +139,7 @@ def test_vectorised_negotiation_is_the_walk():
     final = Final.of(job, outcome)
     learners = [Learner(agent, Rng(0)) for agent in job.agents]
     for lr, q in zip(learners, outcome.Q, strict=True):
-        lr.q = q
+        lr.q = q.tolist()
     for first in range(len(learners)):
         walked = _negotiate_all(final, np.full(N_FULL_STATES, first))
         for x in range(0, N_FULL_STATES, 7):
@@ -164,18 +166,31 @@ def test_owners_and_shares(method):
         assert result.compromise == 0 and owners.min() >= -1
 
 
+@pytest.mark.parametrize("agents", [1, 2, 3, 7])
+def test_the_largest_agent_is_numpys_argmax_ties_to_the_lowest(agents):
+    values = np.random.default_rng(agents).integers(-3, 3, size=(agents, N_FULL_STATES)).astype(float)  # many ties
+    assert (first_max_agent(values) == np.argmax(values, axis=0)).all()
+
+
+def test_the_w_learning_owner_is_the_largest_w_of_the_final_tables():
+    job = method_job("w-learning", agents=ODD_AGENTS["four agents"])
+    result = run_job(job)
+    w_offset, state_map = kernel.sense_tables(job)
+    W = np.concatenate(result.W)[w_offset[:, None] + state_map]
+    owners = np.where(np.arange(N_FULL_STATES) // 100 % 10 == 9, -1, np.argmax(W, axis=0))
+    assert (result.owners == owners).all()
+
+
 def test_w_equals_q_reports_its_w():
     result = run_job(method_job("w-equals-q"))
-    w_tables, best = result.W, tuple(tuple(max(row) for row in q) for q in result.Q)
-    assert w_tables == best
+    assert result.to_dict()["W"] == [[max(row) for row in q] for q in result.to_dict()["Q"]]
 
 
 def test_untouched_w_for_methods_learning_none():
     """SPEC's initial W draws are made by every method; those learning no W leave them as drawn."""
-    drawn = run_job(method_job("w-learning", training={"w_steps": 0})).W
+    drawn = run_job(method_job("w-learning", training={"w_steps": 0})).to_dict()["W"]
     for method in ("w-learning-full", "negotiated-w-learning", "collective", "hierarchical-q", "monolithic-q"):
-        w_tables = run_job(method_job(method)).W
-        assert w_tables == drawn, method
+        assert run_job(method_job(method)).to_dict()["W"] == drawn, method
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -194,20 +209,21 @@ def test_wire_refuses_what_the_method_cannot_give():
     job = method_job("monolithic-q")
     wire = codec.to_wire(run_job(job))
     w_learning = method_job("w-learning")
+    with pytest.raises(JobError, match=r"result\.own"):
+        codec.check_wire(wire, w_learning)  # a table the method does not learn
+    with pytest.raises(JobError, match=r"result\.own"):
+        codec.check_wire({**wire, "own": []}, job)  # its table missing
+    with pytest.raises(JobError, match=r"result\.own"):
+        codec.check_wire({**wire, "own": ["Q_switch"]}, job)  # another method's table
+    collective = run_job(method_job("collective"))
+    assert (collective.owners == COMPROMISE).any()
     with pytest.raises(JobError, match=r"result\.owners"):
-        codec.check_wire(wire, w_learning)  # a compromise owner from a method choosing agents
-    with pytest.raises(JobError, match=r"result\.tables\.Q_mono"):
-        codec.check_wire({**wire, "owners": codec.to_wire(run_job(w_learning))["owners"]}, w_learning)
-    with pytest.raises(JobError, match=r"result\.tables\.Q_mono"):
-        codec.check_wire({**wire, "tables": {}}, job)  # its table missing
-    bad = codec.to_wire(run_job(method_job("hierarchical-q")))["tables"]["Q_switch"]
-    with pytest.raises(JobError, match=r"result\.tables\.Q_mono"):
-        codec.check_wire({**wire, "tables": {"Q_mono": bad}}, job)  # the wrong shape
+        codec.check_wire(codec.to_wire(collective), w_learning)  # a compromise owner from a method choosing agents
 
 
 def test_results_stored_before_the_methods_still_read():
     result = run_job(method_job("w-learning"))
-    old = {k: v for k, v in codec.to_wire(result).items() if k not in ("compromise", "tables")}
+    old = {k: v for k, v in old_form(result).items() if k not in ("compromise", "tables")}
     codec.check_wire(old, method_job("w-learning"))
     assert codec.from_wire(old) == result
 
@@ -312,5 +328,6 @@ def test_one_agent_is_obeyed_by_every_method_of_agents():
     results = {m: run_job(method_job(m, agents=agents)) for m in obeying}
     first = results["w-learning"]
     for method, result in results.items():
-        assert (result.Q, result.delivered, result.encounters) == (first.Q, first.delivered, first.encounters), method
+        assert (result.to_dict()["Q"], result.delivered, result.encounters) == (
+            first.to_dict()["Q"], first.delivered, first.encounters), method
         assert result.ownership == (100.0,) and result.compromise == 0, method

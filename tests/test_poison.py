@@ -11,7 +11,7 @@ import pytest
 import zenoh
 
 from coordinator.store import Store
-from tests.service_helpers import Cluster, tiny_grid, wsweep
+from tests.service_helpers import Cluster, start_raising_worker, tiny_grid, wsweep
 from wcore import codec
 from wcore.job import Job
 from wcore.train import run_job
@@ -74,10 +74,12 @@ def test_a_ga_whose_fitness_overflows_fails_alone(cluster):
 
 
 def test_a_result_too_large_for_any_message_fails_its_job_and_is_not_resent_forever(cluster):
-    """One result of a 40-agent job is larger than a request may be: the worker sends an error in
-    its place, the job fails with the reason, and the worker goes on with the next sweep."""
+    """One result of a 40-agent job is larger than a result message may carry (here a worker's
+    budget is lowered to 200 KB: a real one is 8 MB, more than any job this size needs): the
+    worker sends an error in its place, the job fails with the reason, and the worker goes on
+    with the next sweep."""
     cluster.start_coordinator()
-    cluster.start_worker()
+    start_raising_worker(cluster, send_budget=200_000)
     agents = [{"name": f"a{k}", "senses": ["i", "n", "f", "p"], "rewards": {"picked_up_food": 1.0}}
               for k in range(40)]
     big = cluster.submit({"name": "huge", "kind": "grid", "retries": 0, "agents": agents,

@@ -84,24 +84,21 @@ def delta(before: dict[str, int], after: dict[str, int]) -> dict[str, int]:
 def fake_result(**changes: Any) -> dict[str, Any]:
     """A well-formed result for a job of the test grid (the paper's three agents; tables made up,
     scores consistent with them: 15 deliveries and 1 encounter in 1000 test steps, owners split
-    50-30-20), in the compact form workers send: tables given (or changed) as lists are packed."""
+    50-30-20), in the compact form workers send: the tables given (or changed) as lists are packed
+    into ``arrays``, whatever ``states`` says."""
     result = {
         "F": 1.5, "P": 0.1, "fitness": 1.4, "delivered": 15, "encounters": 1,
         "ownership": [50.0, 30.0, 20.0], "owners": [0] * 1000 + [1] * 600 + [2] * 400, "visits": [1] * 2000,
         "W": [[-0.5] * n for n in AGENT_STATES], "Q": [[[0.25] * 9 for _ in range(n)] for n in AGENT_STATES],
         "seconds": 0.01, "steps_per_second": 1e6, "code_version": wcore.__version__, "engine": "kernel",
+        "states": list(AGENT_STATES), "own": [],
     }
     result.update(changes)
-    result["owners"] = pack(result["owners"], "<i1", deflate=True)
-    result["visits"] = pack(result["visits"], "<i8", deflate=True)
-    result["W"] = [pack(w, "<f8") for w in result["W"]]
-    result["Q"] = [pack([v for row in q for v in row], "<f8") for q in result["Q"]]
+    floats = [v for w in result.pop("W") for v in w] + [v for q in result.pop("Q") for row in q for v in row]
+    owners, visits = np.asarray(result.pop("owners"), "<i1"), np.asarray(result.pop("visits"), "<i8")
+    raw = owners.tobytes() + visits.tobytes() + np.asarray(floats, "<f8").tobytes()
+    result["arrays"] = base64.b64encode(zlib.compress(raw)).decode("ascii")
     return result
-
-
-def pack(values: list[float], dtype: str, deflate: bool = False) -> str:
-    raw = np.asarray(values, dtype=dtype).tobytes()
-    return base64.b64encode(zlib.compress(raw) if deflate else raw).decode("ascii")
 
 
 def garbled(key: str) -> list[tuple[bytes | None, str]]:
@@ -262,20 +259,27 @@ def check_forged_results(cluster: Cluster) -> None:
         ({"lease": l1, "job_id": j1, "result": fake_result(), "error": "x"}, "exactly one of"),
         ({"lease": l1, "job_id": j1, "error": "x" * (p.MAX_ERROR_TEXT + 1)}, ".error"),
         ({"lease": l1, "job_id": j1, "result": [1, 2]}, "result: must be a mapping"),
-        ({"lease": l1, "job_id": j1, "result": {k: v for k, v in fake_result().items() if k != "W"}}, "result.W"),
+        ({"lease": l1, "job_id": j1, "result": {k: v for k, v in fake_result().items() if k != "arrays"}},
+         "result.arrays"),
         ({"lease": l1, "job_id": j1, "result": {**fake_result(), "extra": 1}}, "result.extra"),
-        ({"lease": l1, "job_id": j1, "result": fake_result(W=w_short[:1])}, "result.W: has 1 tables"),
-        ({"lease": l1, "job_id": j1, "result": fake_result(W=w_short)}, "result.W[0]: has 19 values"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(W=w_short[:1])}, "result.arrays: must inflate to"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(W=w_short, states=[19, 10, 10])},
+         "result.states: is [19, 10, 10]; the job's agents have [20, 10, 10] states"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(states=[20, 10])}, "result.states"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(own=["Q_mono"])}, "result.own"),
         ({"lease": l1, "job_id": j1, "result": fake_result(Q=[[[0.0] * 8] * 20, [[0.0] * 9] * 10,
-                                                             [[0.0] * 9] * 10])}, "result.Q[0]"),
-        ({"lease": l1, "job_id": j1, "result": fake_result(owners=[0] * 1999)}, "result.owners: has 1999"),
+                                                             [[0.0] * 9] * 10])}, "result.arrays"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(owners=[0] * 1999)}, "result.arrays: must inflate"),
         ({"lease": l1, "job_id": j1, "result": fake_result(owners=[7] * 2000)}, "result.owners"),
         ({"lease": l1, "job_id": j1, "result": fake_result(visits=[-1] * 2000)}, "result.visits: holds a negative"),
         ({"lease": l1, "job_id": j1, "result": fake_result(ownership=[100.0])}, "result.ownership"),
         ({"lease": l1, "job_id": j1, "result": fake_result(F=HUGE)}, "result.F: must be finite"),
         ({"lease": l1, "job_id": j1, "result": fake_result(W=[[math.inf] * 20, [0.0] * 10, [0.0] * 10])},
          "result.W[0]: must hold finite numbers"),
-        ({"lease": l1, "job_id": j1, "result": {**fake_result(), "visits": "not base64!"}}, "result.visits"),
+        ({"lease": l1, "job_id": j1, "result": fake_result(Q=[[[0.0] * 9] * 20, [[0.0] * 9] * 10,
+                                                             [[0.0] * 9] * 9 + [[0.0] * 8 + [math.nan]]])},
+         "result.Q[2]: must hold finite numbers"),
+        ({"lease": l1, "job_id": j1, "result": {**fake_result(), "arrays": "not base64!"}}, "result.arrays"),
         ({"lease": l1, "job_id": j1, "result": fake_result(steps_per_second=MINUS_HUGE)}, "result.steps_per_second"),
         ({"lease": l1, "job_id": j1, "result": fake_result(F="1.5")}, "result.F: must be a number"),
         ({"lease": l1, "job_id": j1, "result": fake_result(delivered=2.5)}, "result.delivered"),

@@ -85,7 +85,7 @@ def test_repeated_runs_are_identical():
 
 
 def test_seeds_differ():
-    assert run_job(small(seed=1)).W != run_job(small(seed=2)).W
+    assert run_job(small(seed=1)).to_dict()["W"] != run_job(small(seed=2)).to_dict()["W"]
 
 
 # Golden values of a tiny seeded job, frozen once the reference and the kernel agreed

@@ -1,21 +1,30 @@
 """The compact form of a :class:`~wcore.job.Result`: how results travel and are stored.
 
-The same values as ``Result.to_dict()`` with the tables packed as base64 of
-little-endian arrays (owners int8 and visits int64, both deflated; W and Q
-float64, Q row-major; a method's own ``tables`` float64 row-major, deflated: a
-state never met leaves zeros): exact, 5-9 KB for the paper's jobs instead of
-20 KB of JSON numbers, and far cheaper to encode, decode and check.
-``compromise`` and ``tables`` may be missing (results stored before the
-thesis's methods): they read as 0 and none.
-:func:`check_wire` validates the compact form against its job without building
-a Result, so the coordinator can store what it received as it is.
+The scalars of ``Result.to_dict()`` as they are, and every table in one field,
+``arrays``: base64 of the deflated (zlib, level 1) little-endian bytes of ::
+
+    owners int8[2000] | visits int64[2000] | W float64 | Q float64 | the method's tables float64
+
+W and Q each agent's in turn (Q row-major, 9 actions a state), the method's own
+tables in :data:`~wcore.job.METHOD_TABLES` order, row-major.  ``states`` (each
+agent's number of states) and ``own`` (the method's table names) say where each
+table lies.  Exact, a few KB for the paper's jobs, and checked with a handful of
+vectorised operations: :func:`check_wire` validates the compact form against
+its job without building a Result, so the coordinator stores what it received.
+
+Results stored by wsweep before this form (one base64 field per table:
+``owners``, ``visits``, ``W``, ``Q``, ``tables``) are read too: :func:`check_wire`
+and :func:`from_wire` take either.
 """
 
 from __future__ import annotations
 
 import base64
 import binascii
+import functools
+import math
 import zlib
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -27,82 +36,167 @@ from wcore.world import N_ACTIONS, N_FULL_STATES
 
 SCALARS = ("F", "P", "fitness", "delivered", "encounters", "seconds", "steps_per_second", "code_version", "engine",
            "compromise")  # fmt: skip
-FIELDS = frozenset({*SCALARS, "ownership", "owners", "visits", "W", "Q", "tables"})
+FIELDS = frozenset({*SCALARS, "ownership", "states", "own", "arrays"})
+#: The fields of the form before ``arrays`` (read, never written).
+OLD_FIELDS = frozenset({*SCALARS, "ownership", "owners", "visits", "W", "Q", "tables"})
 OPTIONAL = frozenset({"compromise", "tables"})
+REQUIRED = FIELDS - OPTIONAL
+#: Agents a result may have, and the bytes of its owners and visits.
+MAX_AGENTS = 64
+_HEAD = N_FULL_STATES * (1 + 8)
+
+
+@dataclass(frozen=True)
+class Tables:
+    """A checked result's tables, decoded (read-only views of the bytes received)."""
+
+    owners: np.ndarray  # int8[2000]
+    visits: np.ndarray  # int64[2000]
+    W: list[np.ndarray]  # each agent's float64[states]
+    Q: list[np.ndarray]  # each agent's float64[states, 9]
+    tables: dict[str, np.ndarray]  # the method's, float64[rows, columns]
 
 
 def to_wire(result: Result) -> dict[str, Any]:
     d = {name: getattr(result, name) for name in SCALARS}
     d["ownership"] = list(result.ownership)
-    d["owners"] = _pack(result.owners, "<i1", deflate=True)
-    d["visits"] = _pack(result.visits, "<i8", deflate=True)
-    d["W"] = [_pack(w, "<f8") for w in result.W]
-    d["Q"] = [_pack(q, "<f8") for q in result.Q]
-    d["tables"] = {name: _pack(table, "<f8", deflate=True) for name, table in result.tables}
+    d["states"] = [w.size for w in result.W]
+    d["own"] = [name for name, _ in result.tables]
+    floats = np.concatenate([*result.W, *(q.ravel() for q in result.Q), *(t.ravel() for _, t in result.tables)])
+    raw = b"".join((result.owners.astype("<i1").tobytes(), result.visits.astype("<i8").tobytes(),
+                    floats.astype("<f8", copy=False).tobytes()))
+    d["arrays"] = base64.b64encode(zlib.compress(raw, 1)).decode("ascii")
     return d
 
 
 def from_wire(data: Any) -> Result:
-    arrays = check_wire(data)
-    d = dict(data)
-    d["owners"] = arrays["owners"].tolist()
-    d["visits"] = arrays["visits"].tolist()
-    d["W"] = [w.tolist() for w in arrays["W"]]
-    d["Q"] = [q.reshape(-1, N_ACTIONS).tolist() for q in arrays["Q"]]
-    d["tables"] = {name: table.tolist() for name, table in arrays["tables"].items()}
-    return Result.from_dict(d)
+    tables = check_wire(data)
+    d = {name: data[name] for name in SCALARS if name in data}
+    return Result(
+        **d,
+        ownership=tuple(data["ownership"]),
+        owners=tables.owners.astype(np.int64),
+        visits=tables.visits.copy(),
+        W=tuple(w.copy() for w in tables.W),
+        Q=tuple(q.copy() for q in tables.Q),
+        tables=tuple((name, table.copy()) for name, table in tables.tables.items()),
+    )
 
 
-def check_wire(data: Any, job: Job | None = None) -> dict[str, Any]:
+def check_wire(data: Any, job: Job | None = None) -> Tables:
     """Validate a result in the compact form without building it; returns its decoded tables.
 
     Every number must be finite and of the right kind; with ``job``, the
     tables must fit it (one per agent, each of its agent's states x 9
     actions, owners naming its agents or, for a method choosing actions, a
-    compromise; exactly its method's own tables, each of its shape).  Raises
-    JobError naming the field.
+    compromise; exactly its method's own tables, each of its shape) and the
+    scores must be what its counts make.  Raises JobError naming the field.
     """
-    d = as_mapping(data, "result", FIELDS, required=FIELDS - OPTIONAL)
-    for name in ("F", "P", "fitness", "seconds", "steps_per_second"):
+    if isinstance(data, dict) and "arrays" not in data and "owners" in data:
+        return _check_old(data, job)
+    d = data if isinstance(data, dict) and data.keys() <= FIELDS and data.keys() >= REQUIRED else as_mapping(
+        data, "result", FIELDS, required=REQUIRED)
+    ownership = _check_scalars(d)
+    states, own = d["states"], d["own"]
+    if job is not None:
+        expected = _job_layout(job)
+        if states != expected.states:
+            raise JobError("result.states", f"is {states!r:.80}; the job's agents have {expected.states} states")
+        if own != expected.own:
+            raise JobError("result.own", f"is {own!r:.80}; method {job.training.method} learns {expected.own}")
+    layout = _layout(_states(states), _own(own))
+    n = len(states)
+    if len(ownership) != n:
+        raise JobError("result.ownership", f"has {len(ownership)} shares for a result of {n} agents")
+    raw = _inflate(d["arrays"], "result.arrays", layout.size)
+    owners = np.frombuffer(raw, "<i1", N_FULL_STATES)
+    visits = np.frombuffer(raw, "<i8", N_FULL_STATES, N_FULL_STATES)
+    floats = np.frombuffer(raw, "<f8", layout.n_floats, _HEAD)
+    lowest = COMPROMISE if job is None or job.training.method in ACTION_METHODS else -1
+    if owners.min() < lowest or owners.max() >= n:
+        raise JobError("result.owners", f"names an agent outside {lowest} .. {n - 1}")
+    if visits.min() < 0:
+        raise JobError("result.visits", "holds a negative count")
+    if not np.isfinite(floats).all():
+        k = int(np.argmin(np.isfinite(floats)))
+        raise JobError(next(name for name, hi in layout.ends if k < hi), "must hold finite numbers only")
+    pieces = [floats[lo:hi] for lo, hi in layout.spans]
+    tables = Tables(owners, visits, pieces[:n], [q.reshape(-1, N_ACTIONS) for q in pieces[n:2 * n]],
+                    {name: t.reshape(shape) for name, shape, t in zip(layout.own, layout.shapes, pieces[2 * n:],
+                                                                      strict=True)})
+    if job is not None:
+        _check_scores(d, ownership, owners, job)
+    return tables
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Where each table lies in the float section of ``arrays``."""
+
+    states: list[int]
+    own: list[str]
+    shapes: tuple[tuple[int, int], ...]  # the method's tables'
+    spans: tuple[tuple[int, int], ...]  # (start, end) of each W, each Q, each of the method's tables
+    ends: tuple[tuple[str, int], ...]  # each table's field and end, for naming a bad value
+    n_floats: int
+    size: int  # bytes of the whole, inflated
+
+
+@functools.lru_cache(maxsize=1024)
+def _layout(states: tuple[int, ...], own: tuple[str, ...]) -> _Layout:
+    n = len(states)
+    shapes = tuple(table_shape(name, n) for name in own)
+    sizes = [*states, *(N_ACTIONS * s for s in states), *(rows * columns for rows, columns in shapes)]
+    names = [*(f"result.W[{i}]" for i in range(n)), *(f"result.Q[{i}]" for i in range(n)),
+             *(f"result.tables.{name}" for name in own)]
+    bounds = np.cumsum([0, *sizes]).tolist()
+    spans = tuple(zip(bounds[:-1], bounds[1:], strict=True))
+    return _Layout(list(states), list(own), shapes, spans, tuple(zip(names, bounds[1:], strict=True)), bounds[-1],
+                   _HEAD + 8 * bounds[-1])
+
+
+def _job_layout(job: Job) -> _Layout:
+    return _layout(tuple(a.n_states for a in job.agents), METHOD_TABLES.get(job.training.method, ()))
+
+
+def _states(states: Any) -> tuple[int, ...]:
+    if not isinstance(states, list) or not 1 <= len(states) <= MAX_AGENTS or not all(
+            type(s) is int and 1 <= s <= N_FULL_STATES for s in states):
+        raise JobError("result.states", f"must list 1 to {MAX_AGENTS} agents' numbers of states (1 to "
+                       f"{N_FULL_STATES}), got {states!r:.80}")
+    return tuple(states)
+
+
+def _own(own: Any) -> tuple[str, ...]:
+    if not isinstance(own, list) or not all(isinstance(name, str) and name in TABLE_NAMES for name in own) or len(
+            set(own)) != len(own):
+        raise JobError("result.own", f"must name distinct tables of {sorted(TABLE_NAMES)}, got {own!r:.80}")
+    return tuple(own)
+
+
+_NUMBERS = ("F", "P", "fitness", "seconds", "steps_per_second")
+
+
+def _check_scalars(d: dict[str, Any]) -> tuple[float, ...]:
+    """The scalar fields; returns the ownership split."""
+    numbers = [d[name] for name in _NUMBERS]
+    numbers.append(d.get("compromise", 0.0))
+    counts = (d["delivered"], d["encounters"])
+    names = (d["code_version"], d["engine"])
+    ownership = d["ownership"]
+    if (all(type(v) is float for v in numbers) and all(map(math.isfinite, numbers))
+            and all(type(c) is int and c >= 0 for c in counts)
+            and all(type(v) is str and 0 < len(v) <= 128 for v in names)
+            and type(ownership) is list and all(type(v) is float and math.isfinite(v) for v in ownership)):
+        return tuple(ownership)  # the common case, checked at once; else the field at fault is named below
+    for name in _NUMBERS:
         check_number(f"result.{name}", d[name])
     check_number("result.compromise", d.get("compromise", 0.0))
     for name in ("delivered", "encounters"):
         check_int(f"result.{name}", d[name], 0)
     for name in ("code_version", "engine"):
         check_name(f"result.{name}", d[name])
-    ownership = as_floats("result.ownership", d["ownership"])
-    n = len(job.agents) if job is not None else len(ownership)
-    if not 1 <= n <= 64:
-        raise JobError("result.ownership", f"must hold one share per agent (1 to 64), got {len(ownership)}")
-    for name in ("ownership", "W", "Q"):
-        if len(as_list(f"result.{name}", d[name])) != n:
-            raise JobError(f"result.{name}", f"has {len(d[name])} tables for a job of {n} agents")
-    owners = _unpack(d["owners"], "<i1", "result.owners", N_FULL_STATES, deflate=True)
-    visits = _unpack(d["visits"], "<i8", "result.visits", N_FULL_STATES, deflate=True)
-    lowest = COMPROMISE if job is None or job.training.method in ACTION_METHODS else -1
-    if owners.min() < lowest or owners.max() >= n:
-        raise JobError("result.owners", f"names an agent outside {lowest} .. {n - 1}")
-    if visits.min() < 0:
-        raise JobError("result.visits", "holds a negative count")
-    W, Q = [], []
-    for i in range(n):
-        w = _unpack(d["W"][i], "<f8", f"result.W[{i}]")
-        q = _unpack(d["Q"][i], "<f8", f"result.Q[{i}]")
-        states = job.agents[i].n_states if job is not None else w.size
-        if w.size != states or w.size == 0:
-            name = job.agents[i].name if job is not None else str(i)
-            raise JobError(f"result.W[{i}]", f"has {w.size} values; agent {name!r} has {states} states")
-        if q.size != N_ACTIONS * states:
-            raise JobError(f"result.Q[{i}]", f"must be {states} states x {N_ACTIONS} actions")
-        for path, table in ((f"result.W[{i}]", w), (f"result.Q[{i}]", q)):
-            if not np.isfinite(table).all():
-                raise JobError(path, "must hold finite numbers only")
-        W.append(w)
-        Q.append(q)
-    tables = _check_tables(d.get("tables", {}), n, job)
-    if job is not None:
-        _check_scores(d, ownership, owners, job)
-    return {"owners": owners, "visits": visits, "W": W, "Q": Q, "tables": tables}
+    return as_floats("result.ownership", ownership)
 
 
 def _check_scores(d: dict[str, Any], ownership: tuple[float, ...], owners: np.ndarray, job: Job) -> None:
@@ -129,47 +223,77 @@ def _check_scores(d: dict[str, Any], ownership: tuple[float, ...], owners: np.nd
                        f"is {d.get('compromise', 0.0)!r:.40}, not the owner table's {compromise!r}")
 
 
-def _check_tables(packed: Any, n: int, job: Job | None) -> dict[str, np.ndarray]:
-    """A method's own tables, decoded: each a finite [rows, columns] array of its shape."""
+def _check_old(data: dict[str, Any], job: Job | None) -> Tables:
+    """A result stored before ``arrays``: each table in a field of its own (owners and visits deflated,
+    W and Q not, the method's tables deflated)."""
+    d = as_mapping(data, "result", OLD_FIELDS, required=OLD_FIELDS - OPTIONAL)
+    ownership = _check_scalars(d)
+    n = len(job.agents) if job is not None else len(ownership)
+    if not 1 <= n <= MAX_AGENTS:
+        raise JobError("result.ownership", f"must hold one share per agent (1 to {MAX_AGENTS}), got {len(ownership)}")
+    for name in ("ownership", "W", "Q"):
+        if len(as_list(f"result.{name}", d[name])) != n:
+            raise JobError(f"result.{name}", f"has {len(d[name])} tables for a job of {n} agents")
+    owners = np.frombuffer(_inflate(d["owners"], "result.owners", N_FULL_STATES), "<i1")
+    visits = np.frombuffer(_inflate(d["visits"], "result.visits", 8 * N_FULL_STATES), "<i8")
+    lowest = COMPROMISE if job is None or job.training.method in ACTION_METHODS else -1
+    if owners.min() < lowest or owners.max() >= n:
+        raise JobError("result.owners", f"names an agent outside {lowest} .. {n - 1}")
+    if visits.min() < 0:
+        raise JobError("result.visits", "holds a negative count")
+    W, Q = [], []
+    for i in range(n):
+        w, q = _plain(d["W"][i], f"result.W[{i}]"), _plain(d["Q"][i], f"result.Q[{i}]")
+        states = job.agents[i].n_states if job is not None else w.size
+        if w.size != states or not 1 <= w.size <= N_FULL_STATES:
+            name = job.agents[i].name if job is not None else str(i)
+            raise JobError(f"result.W[{i}]", f"has {w.size} values; agent {name!r} has {states} states")
+        if q.size != N_ACTIONS * states:
+            raise JobError(f"result.Q[{i}]", f"must be {states} states x {N_ACTIONS} actions")
+        for path, table in ((f"result.W[{i}]", w), (f"result.Q[{i}]", q)):
+            if not np.isfinite(table).all():
+                raise JobError(path, "must hold finite numbers only")
+        W.append(w)
+        Q.append(q.reshape(-1, N_ACTIONS))
     names = set(METHOD_TABLES.get(job.training.method, ())) if job is not None else None
-    as_mapping(packed, "result.tables", names if names is not None else set(TABLE_NAMES), required=names or set())
+    packed = as_mapping(d.get("tables", {}), "result.tables", names if names is not None else set(TABLE_NAMES),
+                        required=names or set())
     tables = {}
     for name, text in packed.items():
         rows, columns = table_shape(name, n)
-        table = _unpack(text, "<f8", f"result.tables.{name}", rows * columns, deflate=True)
+        table = np.frombuffer(_inflate(text, f"result.tables.{name}", 8 * rows * columns), "<f8")
         if not np.isfinite(table).all():
             raise JobError(f"result.tables.{name}", "must hold finite numbers only")
         tables[name] = table.reshape(rows, columns)
-    return tables
+    if job is not None:
+        _check_scores(d, ownership, owners, job)
+    return Tables(owners, visits, W, Q, tables)
 
 
-def _pack(values: Any, dtype: str, deflate: bool = False) -> str:
-    raw = np.asarray(values, dtype=dtype).tobytes()
-    return base64.b64encode(zlib.compress(raw, 1) if deflate else raw).decode("ascii")
-
-
-def _unpack(text: Any, dtype: str, path: str, length: int | None = None, deflate: bool = False) -> np.ndarray:
-    """A packed table back as an array; JobError naming ``path`` if it is not one.
-
-    A deflated table must have a known ``length``: it is never inflated past it.
-    """
+def _decode64(text: Any, path: str) -> bytes:
     if not isinstance(text, str):
         raise JobError(path, f"must be a base64 string, got {type(text).__name__}")
     try:
-        raw = base64.b64decode(text, validate=True)
+        return base64.b64decode(text, validate=True)
     except (binascii.Error, ValueError):
         raise JobError(path, "is not valid base64") from None
-    itemsize = np.dtype(dtype).itemsize
-    if deflate:
-        inflater = zlib.decompressobj()
-        try:
-            raw = inflater.decompress(raw, length * itemsize + 1)
-        except zlib.error:
-            raise JobError(path, "is not valid deflate data") from None
-        if not inflater.eof or inflater.unconsumed_tail:
-            raise JobError(path, f"inflates to more than {length} entries, or is cut short")
-    if len(raw) % itemsize:
-        raise JobError(path, f"holds {len(raw)} bytes, not a whole number of {itemsize}-byte values")
-    if length is not None and len(raw) != length * itemsize:
-        raise JobError(path, f"has {len(raw) // itemsize} entries, not {length}")
-    return np.frombuffer(raw, dtype=dtype)
+
+
+def _inflate(text: Any, path: str, size: int) -> bytes:
+    """Base64 of deflated bytes, back as exactly ``size`` bytes (never inflated past them)."""
+    inflater = zlib.decompressobj()
+    try:
+        raw = inflater.decompress(_decode64(text, path), size + 1)
+    except zlib.error:
+        raise JobError(path, "is not valid deflate data") from None
+    if not inflater.eof or inflater.unconsumed_tail or len(raw) != size:
+        raise JobError(path, f"must inflate to {size} bytes, got {len(raw)}{'+' if not inflater.eof else ''}")
+    return raw
+
+
+def _plain(text: Any, path: str) -> np.ndarray:
+    """Base64 of float64 values, not deflated (the old form's W and Q)."""
+    raw = _decode64(text, path)
+    if len(raw) % 8:
+        raise JobError(path, f"holds {len(raw)} bytes, not a whole number of 8-byte values")
+    return np.frombuffer(raw, "<f8")

@@ -3,9 +3,10 @@
 A :class:`Job` is everything one training-and-test run of a W-collection needs
 (SPEC sections 1-3): the world, the agents with concrete rewards, the training
 budget, the fitness weights and the seed.  A :class:`Result` is everything the
-run reports.  Both are frozen dataclasses made of numbers, strings and tuples,
-so they compare by value, hash, and round-trip through JSON exactly
-(``Job.from_dict(json.loads(json.dumps(job.to_dict()))) == job``).  The compact
+run reports.  A Job is a frozen dataclass made of numbers, strings and tuples,
+so it compares by value, hashes, and round-trips through JSON exactly
+(``Job.from_dict(json.loads(json.dumps(job.to_dict()))) == job``); a Result holds
+its tables as read-only numpy arrays and compares by value too.  The compact
 form results travel and are stored in is :mod:`wcore.codec`.
 
 Constructing a value validates it; a bad value raises
@@ -19,6 +20,8 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
+
+import numpy as np
 
 from wcore.validate import (
     JobError,
@@ -261,16 +264,18 @@ class Job:
         )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Result:
     """What one job reports (SPEC 3).
 
-    Tables are per agent, in the job's agent order.  ``owners`` covers the 2000
-    full states ``x = (i, n, f, p)`` at index ``i*1000 + n*100 + f*10 + p``: the
-    owning agent's index, -1 where ``n == 9`` (not part of the ownership), or
-    :data:`COMPROMISE` (-2) where a method of :data:`ACTION_METHODS` chose an
-    action no agent suggested.  ``visits`` counts how often each full state was
-    sensed during training.
+    Tables are per agent, in the job's agent order, as read-only numpy arrays (a
+    result travels and is checked as arrays: :mod:`wcore.codec`).  ``owners``
+    covers the 2000 full states ``x = (i, n, f, p)`` at index
+    ``i*1000 + n*100 + f*10 + p``: the owning agent's index, -1 where ``n == 9``
+    (not part of the ownership), or :data:`COMPROMISE` (-2) where a method of
+    :data:`ACTION_METHODS` chose an action no agent suggested.  ``visits`` counts
+    how often each full state was sensed during training.  Two results are equal
+    when their plain values (:meth:`to_dict`) are.
     """
 
     F: float
@@ -285,14 +290,15 @@ class Result:
     """Predator encounters in the test phase."""
     ownership: tuple[float, ...]
     """Each agent's share of the owned states, in percent; with ``compromise``, sums to 100."""
-    owners: tuple[int, ...]
-    """Owner of each full state (2000 entries), -1 where n == 9, -2 for a compromise."""
-    visits: tuple[int, ...]
-    """Times each full state was sensed during the Q and W phases (2000 entries)."""
-    W: tuple[tuple[float, ...], ...]
-    """Each agent's W table, indexed by its own state (for the methods learning no W: see METHODS.md 2)."""
-    Q: tuple[tuple[tuple[float, ...], ...], ...]
-    """Each agent's Q table, [state][action]."""
+    owners: np.ndarray
+    """int64[2000]: the owner of each full state, -1 where n == 9, -2 for a compromise."""
+    visits: np.ndarray
+    """int64[2000]: times each full state was sensed during the Q and W phases."""
+    W: tuple[np.ndarray, ...]
+    """Each agent's W table, float64[states], indexed by its own state (for the methods learning no W:
+    see METHODS.md 2)."""
+    Q: tuple[np.ndarray, ...]
+    """Each agent's Q table, float64[states, 9]."""
     seconds: float
     """Wall time of the computation."""
     steps_per_second: float
@@ -303,10 +309,18 @@ class Result:
     """Which implementation ran the loop: "kernel" or "reference"."""
     compromise: float = 0.0
     """Share of the owned states whose chosen action no agent suggested, in percent."""
-    tables: tuple[tuple[str, tuple[tuple[float, ...], ...]], ...] = ()
-    """The method's own learnt tables, (name, rows) in :data:`METHOD_TABLES` order (shapes: :func:`table_shape`)."""
+    tables: tuple[tuple[str, np.ndarray], ...] = ()
+    """The method's own learnt tables, (name, float64[rows, columns]) in :data:`METHOD_TABLES` order
+    (shapes: :func:`table_shape`)."""
 
-    def table(self, name: str) -> tuple[tuple[float, ...], ...]:
+    def __post_init__(self) -> None:
+        for array in (self.owners, self.visits, *self.W, *self.Q, *(t for _, t in self.tables)):
+            array.flags.writeable = False
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Result) and self.to_dict() == other.to_dict()
+
+    def table(self, name: str) -> np.ndarray:
         """The method's table ``name``; KeyError if the method learns none of that name."""
         return dict(self.tables)[name]
 
@@ -318,14 +332,14 @@ class Result:
         return d
 
     def to_dict(self) -> dict[str, Any]:
-        # Built by hand: dataclasses.asdict deep-copies every float and costs ~8 ms on a result.
+        """Plain values (lists, floats, ints): JSON as it stands."""
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         d["ownership"] = list(self.ownership)
-        d["owners"] = list(self.owners)
-        d["visits"] = list(self.visits)
-        d["W"] = [list(w) for w in self.W]
-        d["Q"] = [[list(row) for row in q] for q in self.Q]
-        d["tables"] = {name: [list(row) for row in table] for name, table in self.tables}
+        d["owners"] = self.owners.tolist()
+        d["visits"] = self.visits.tolist()
+        d["W"] = [w.tolist() for w in self.W]
+        d["Q"] = [q.tolist() for q in self.Q]
+        d["tables"] = {name: table.tolist() for name, table in self.tables}
         return d
 
     @classmethod
@@ -340,6 +354,13 @@ class Result:
         d = as_mapping(data, "result", names, required=names - {"compromise", "tables"})
         for name in ("code_version", "engine"):
             check_name(f"result.{name}", d[name])
+
+        def rows(path: str, table: Any) -> np.ndarray:
+            values = [as_floats(f"{path}[{r}]", row) for r, row in enumerate(as_list(path, table))]
+            if not values or any(len(row) != len(values[0]) for row in values):
+                raise JobError(path, "must be a non-empty list of rows of equal length")
+            return np.array(values, dtype=np.float64)
+
         return cls(
             F=as_float("result.F", d["F"]),
             P=as_float("result.P", d["P"]),
@@ -347,23 +368,18 @@ class Result:
             delivered=as_int("result.delivered", d["delivered"]),
             encounters=as_int("result.encounters", d["encounters"]),
             ownership=as_floats("result.ownership", d["ownership"]),
-            owners=as_ints("result.owners", d["owners"], COMPROMISE),
-            visits=as_ints("result.visits", d["visits"]),
-            W=tuple(as_floats(f"result.W[{i}]", w) for i, w in enumerate(as_list("result.W", d["W"]))),
-            Q=tuple(
-                tuple(as_floats(f"result.Q[{i}][{s}]", row) for s, row in enumerate(as_list(f"result.Q[{i}]", q)))
-                for i, q in enumerate(as_list("result.Q", d["Q"]))
-            ),
+            owners=np.array(as_ints("result.owners", d["owners"], COMPROMISE), dtype=np.int64),
+            visits=np.array(as_ints("result.visits", d["visits"]), dtype=np.int64),
+            W=tuple(np.array(as_floats(f"result.W[{i}]", w), dtype=np.float64)
+                    for i, w in enumerate(as_list("result.W", d["W"]))),
+            Q=tuple(rows(f"result.Q[{i}]", q) for i, q in enumerate(as_list("result.Q", d["Q"]))),
             seconds=as_float("result.seconds", d["seconds"]),
             steps_per_second=as_float("result.steps_per_second", d["steps_per_second"]),
             code_version=d["code_version"],
             engine=d["engine"],
             compromise=as_float("result.compromise", d.get("compromise", 0.0)),
-            tables=tuple(
-                (name, tuple(as_floats(f"result.tables.{name}[{r}]", row)
-                             for r, row in enumerate(as_list(f"result.tables.{name}", table))))
-                for name, table in as_mapping(d.get("tables", {}), "result.tables", set(TABLE_NAMES)).items()
-            ),  # fmt: skip
+            tables=tuple((name, rows(f"result.tables.{name}", table)) for name, table in
+                         as_mapping(d.get("tables", {}), "result.tables", set(TABLE_NAMES)).items()),
         )
 
 

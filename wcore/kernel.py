@@ -9,7 +9,7 @@ representation differs:
   ``W[w_offset[i] : w_offset[i] + n_states_i]`` and its Q table the matching
   ``9 *`` range of ``Q``; ``state_map[i, x]`` is its state for the full state
   ``x`` (2000 entries); ``reward_table[i, events]`` its reward for each of the
-  32 event masks (computed by :func:`wcore.wlearning.agent_reward`);
+  32 event masks (equal to :func:`wcore.wlearning.agent_reward`);
 - the robot is three scalars ``(rx, ry, carrying)``; the food and predators are
   small arrays (:class:`Ground`): ``food_at[cell]`` is the slot of the food on a
   cell or -1, ``food_pos[slot]`` where a slot's piece lies (``span**2`` when empty);
@@ -45,9 +45,9 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from wcore.job import METHOD_TABLES, METHODS, Agent, Job, table_shape
+from wcore.job import METHOD_TABLES, METHODS, Agent, Fitness, Job, table_shape
 from wcore.rng import below, initial_state, uniform
-from wcore.wlearning import Outcome, agent_reward, best_q, global_rewards
+from wcore.wlearning import Outcome, global_reward
 from wcore.world import (
     ARRIVED_AT_NEST,
     DELIVERED_FOOD,
@@ -139,14 +139,28 @@ def _wrap(d: int, size: int) -> int:
 def agent_tables(job: Job) -> KernelAgents:
     """Flatten the job's agents: W offsets, full-state maps (once per set of senses) and reward tables."""
     w_offset, state_map = sense_tables(job)
-    reward_table = np.array([_reward_row(a) for a in job.agents], dtype=np.float64)
-    return KernelAgents(len(job.agents), w_offset, state_map, reward_table)
+    return KernelAgents(len(job.agents), w_offset, state_map, np.array([_reward_row(a) for a in job.agents]))
+
+
+#: For each events mask (rows) whether each event fired (columns).
+_FIRED = (np.arange(1 << len(EVENTS))[:, None] & (1 << np.arange(len(EVENTS)))[None, :]) != 0
 
 
 @functools.lru_cache(maxsize=4096)
-def _reward_row(agent: Agent) -> tuple[float, ...]:
-    """The agent's reward for each of the 32 event masks (agents are values: a job's replicates share it)."""
-    return tuple(agent_reward(agent, m) for m in range(1 << len(EVENTS)))
+def _reward_row(agent: Agent) -> np.ndarray:
+    """The agent's reward for each of the 32 event masks (agents are values: a job's replicates share it).
+
+    As :func:`wcore.wlearning.agent_reward`, bit for bit: its rewards summed in the agent's order from
+    0.0 (adding 0.0 for an event not fired changes no sum that started from 0.0), its ``else`` reward
+    where none fired.
+    """
+    total = np.zeros(len(_FIRED))
+    named = np.zeros(len(_FIRED), dtype=bool)
+    for event, reward in agent.rewards:
+        fired = _FIRED[:, EVENTS.index(event)]
+        total = total + np.where(fired, reward, 0.0)
+        named |= fired
+    return np.where(named, total, agent.else_reward)
 
 
 def sense_tables(job: Job) -> tuple[np.ndarray, np.ndarray]:
@@ -207,26 +221,26 @@ METHOD_CODE = {name: code for code, name in enumerate(METHODS)}
 def method_tables(job: Job) -> Method:
     """The job's method: its code, a fresh own table (zero; W_full is drawn in the loop) and r_G."""
     size = sum(math.prod(table_shape(name, len(job.agents))) for name in METHOD_TABLES.get(job.training.method, ()))
-    r_global = np.array(global_rewards(job), dtype=np.float64)
-    return Method(METHOD_CODE[job.training.method], np.zeros(size), np.zeros(size, np.int64), r_global)
+    return Method(METHOD_CODE[job.training.method], np.zeros(size), np.zeros(size, np.int64), _r_global(job.fitness))
+
+
+@functools.lru_cache(maxsize=64)
+def _r_global(fitness: Fitness) -> np.ndarray:
+    # Cached and shared between jobs of the same weights: the kernel only reads it.
+    return np.array([global_reward(fitness.c_f, fitness.c_p, events) for events in range(1 << len(EVENTS))])
 
 
 def run(job: Job) -> Outcome:
     """Train and test the job's collection under its method with the compiled loop."""
     t = job.training
     delivered, encounters, learnt, method, visits = run_loop(job, t.q_steps, t.w_steps, job.test_steps)
-    bounds = [*map(int, agent_tables(job).w_offset), learnt.W.size]
+    bounds = [*agent_tables(job).w_offset.tolist(), learnt.W.size]
     spans = list(zip(bounds[:-1], bounds[1:], strict=True))
-    Q_tables = [learnt.Q[N_ACTIONS * lo : N_ACTIONS * hi].reshape(-1, N_ACTIONS).tolist() for lo, hi in spans]
-    if method.code == W_EQUALS_Q:
-        W_tables = [best_q(q) for q in Q_tables]  # W_i(s) = max_a Q_i(s, a), as the reference's rule
-    else:
-        W_tables = [learnt.W[lo:hi].tolist() for lo, hi in spans]
-    tables = {
-        name: method.own.reshape(table_shape(name, len(job.agents))).tolist()
-        for name in METHOD_TABLES.get(t.method, ())
-    }
-    return Outcome(int(delivered), int(encounters), visits.tolist(), W_tables, Q_tables, tables)
+    Q_tables = [learnt.Q[N_ACTIONS * lo : N_ACTIONS * hi].reshape(-1, N_ACTIONS) for lo, hi in spans]
+    # W=Q's W_i(s) is max_a Q_i(s, a), as the reference's rule says
+    W_tables = [q.max(axis=1) for q in Q_tables] if method.code == W_EQUALS_Q else [learnt.W[lo:hi] for lo, hi in spans]
+    tables = {name: method.own.reshape(table_shape(name, len(job.agents))) for name in METHOD_TABLES.get(t.method, ())}
+    return Outcome(int(delivered), int(encounters), visits, W_tables, Q_tables, tables)
 
 
 def run_loop(job: Job, q_steps: int, w_steps: int, test_steps: int) -> tuple[int, int, Learnt, Method, np.ndarray]:

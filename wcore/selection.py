@@ -46,6 +46,7 @@ Where METHODS.md is underspecified, and what is done here
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -73,22 +74,35 @@ Engine = Callable[[Job], Outcome]
 
 @dataclass(frozen=True)
 class Final:
-    """A job's tables as training left them, seen from every full state ``x`` (for owner maps)."""
+    """A job's tables as training left them, seen from every full state ``x`` (for owner maps).
 
-    Q: np.ndarray
-    """[agent, x, action]: ``Q_i(s_i(x), a)``."""
-    W: np.ndarray
-    """[agent, x]: ``W_i(s_i(x))``."""
+    ``Q`` and ``W`` are gathered when first asked for: most rules read one of them.
+    """
+
+    rows: np.ndarray
+    """[agent, x]: the agent's row ``s_i(x)`` of the concatenated tables."""
+    Q_rows: np.ndarray
+    """[row, action]: every agent's Q table, one after the other."""
+    W_rows: np.ndarray
+    """[row]: every agent's W table, one after the other."""
     tables: dict[str, np.ndarray]
     """The method's own tables (``wcore.job.table_shape``)."""
 
     @classmethod
     def of(cls, job: Job, outcome: Outcome) -> Final:
         w_offset, state_map = kernel.sense_tables(job)
-        rows = w_offset[:, None] + state_map  # [agent, x]: the agent's row of the concatenated tables
-        Q = np.concatenate([np.asarray(q, dtype=np.float64) for q in outcome.Q])[rows]
-        W = np.concatenate([np.asarray(w, dtype=np.float64) for w in outcome.W])[rows]
-        return cls(Q, W, {name: np.asarray(t, dtype=np.float64) for name, t in outcome.tables.items()})
+        return cls(w_offset[:, None] + state_map, np.concatenate(outcome.Q), np.concatenate(outcome.W),
+                   outcome.tables)
+
+    @functools.cached_property
+    def Q(self) -> np.ndarray:
+        """[agent, x, action]: ``Q_i(s_i(x), a)``."""
+        return self.Q_rows[self.rows]
+
+    @functools.cached_property
+    def W(self) -> np.ndarray:
+        """[agent, x]: ``W_i(s_i(x))``."""
+        return self.W_rows[self.rows]
 
     @property
     def suggested(self) -> np.ndarray:
@@ -104,6 +118,20 @@ class Final:
         """For each x, the lowest agent whose ``a_i(x)`` is ``chosen[x]``, else COMPROMISE."""
         match = self.suggested == chosen[None, :]
         return np.where(match.any(axis=0), np.argmax(match, axis=0), COMPROMISE)
+
+
+def first_max_agent(values: np.ndarray) -> np.ndarray:
+    """For each x, the agent with the largest ``values[agent, x]``, ties to the lowest agent.
+
+    ``np.argmax(values, axis=0)`` for finite values, a row at a time (argmax across the rows
+    of a C-ordered array strides through memory, 4-5 times slower for a few agents).
+    """
+    best, owner = values[0], np.zeros(values.shape[1], dtype=np.int64)
+    for i in range(1, len(values)):
+        better = values[i] > best
+        owner[better] = i
+        best = np.where(better, values[i], best)
+    return owner
 
 
 def agreeing(suggested: list[int], a: int) -> int:
@@ -176,7 +204,7 @@ class WLearning(Rule):
 
     @staticmethod
     def owners(final):
-        return np.argmax(final.W, axis=0)
+        return first_max_agent(final.W)
 
 
 class WLearningFull(Rule):
@@ -204,7 +232,7 @@ class WLearningFull(Rule):
 
     @staticmethod
     def owners(final):
-        return np.argmax(final.tables["W_full"], axis=0)
+        return first_max_agent(final.tables["W_full"])
 
 
 class WEqualsQ(Rule):
@@ -219,7 +247,7 @@ class WEqualsQ(Rule):
 
     @staticmethod
     def owners(final):
-        return np.argmax(final.best, axis=0)
+        return first_max_agent(final.best)
 
 
 class NegotiatedWLearning(Rule):

@@ -41,8 +41,7 @@ def run_job(job: Job, engine: str = "kernel") -> Result:
     F, P = rates(job, outcome.delivered, outcome.encounters)
     owners = owner_map(job, outcome)
     ownership, compromise = shares(owners, len(job.agents))
-    names = METHOD_TABLES.get(job.training.method, ())
-    tables = tuple((name, tuple(map(tuple, outcome.tables[name]))) for name in names)
+    tables = tuple((name, outcome.tables[name]) for name in METHOD_TABLES.get(job.training.method, ()))
     seconds = time.perf_counter() - start
     steps = job.training.q_steps + job.training.w_steps + job.test_steps
     return Result(
@@ -53,9 +52,9 @@ def run_job(job: Job, engine: str = "kernel") -> Result:
         encounters=outcome.encounters,
         ownership=ownership,
         owners=owners,
-        visits=tuple(outcome.visits),
-        W=tuple(tuple(w) for w in outcome.W),
-        Q=tuple(tuple(tuple(row) for row in q) for q in outcome.Q),
+        visits=outcome.visits,
+        W=tuple(outcome.W),
+        Q=tuple(outcome.Q),
         seconds=seconds,
         steps_per_second=steps / max(seconds, 1e-9),  # finite: a clock too coarse to see the job
         code_version=wcore.__version__,
@@ -65,11 +64,15 @@ def run_job(job: Job, engine: str = "kernel") -> Result:
     )
 
 
-def owner_map(job: Job, outcome: Outcome) -> tuple[int, ...]:
+#: The full states with n == 9 (no nest in sight), owned by nobody.
+_NO_NEST = np.arange(N_FULL_STATES) // N_STRIDE % SENSES["n"] == NONE
+
+
+def owner_map(job: Job, outcome: Outcome) -> np.ndarray:
     """Owner of each full state by the job's method's rule, -1 where n == 9."""
-    owners = RULES[job.training.method].owners(Final.of(job, outcome))
-    owners[np.arange(N_FULL_STATES) // N_STRIDE % SENSES["n"] == NONE] = -1
-    return tuple(owners.tolist())
+    owners = RULES[job.training.method].owners(Final.of(job, outcome)).astype(np.int64)
+    owners[_NO_NEST] = -1
+    return owners
 
 
 @dataclass(frozen=True)

@@ -47,6 +47,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from wcore.job import Agent, Job
 from wcore.rng import Rng
 from wcore.world import (
@@ -66,20 +68,20 @@ if TYPE_CHECKING:
 
 @dataclass
 class Outcome:
-    """What an engine hands back: the raw counts and tables of one job."""
+    """What an engine hands back: the raw counts and tables of one job, as arrays."""
 
     delivered: int
     """Food delivered in the test phase."""
     encounters: int
     """Predator encounters in the test phase."""
-    visits: list[int]
-    """Times each full state was sensed in the Q and W phases."""
-    W: list[list[float]]
-    """Each agent's W table."""
-    Q: list[list[list[float]]]
-    """Each agent's Q table, [state][action]."""
-    tables: dict[str, list[list[float]]]
-    """The method's own learnt tables by name (``wcore.job.METHOD_TABLES``)."""
+    visits: np.ndarray
+    """int64[2000]: times each full state was sensed in the Q and W phases."""
+    W: list[np.ndarray]
+    """Each agent's W table, float64[states]."""
+    Q: list[np.ndarray]
+    """Each agent's Q table, float64[states, actions]."""
+    tables: dict[str, np.ndarray]
+    """The method's own learnt tables by name (``wcore.job.METHOD_TABLES``), float64[rows, columns]."""
 
 
 class StepSize:
@@ -214,7 +216,10 @@ def run(job: Job, rule_type: type[Rule], observer: TestObserver | None = None) -
         rule.learn(now, a, k, events, y)
 
     delivered, encounters = _test(job, world, learners, rule, observer)
-    return Outcome(delivered, encounters, visits, rule.w_tables(), [lr.q for lr in learners], rule.tables())
+    return Outcome(delivered, encounters, np.array(visits, dtype=np.int64),
+                   [np.array(w, dtype=np.float64) for w in rule.w_tables()],
+                   [np.array(lr.q, dtype=np.float64) for lr in learners],
+                   {name: np.array(table, dtype=np.float64) for name, table in rule.tables().items()})
 
 
 def learn_q(learners: list[Learner], x: Senses, a: int, events: int, y: Senses, gamma: float) -> None:
