@@ -29,7 +29,15 @@ from typing import Any
 
 import numpy as np
 
-from wcore.config import JOB_KEYS, apply_overrides, job_from_config, load_yaml, used_reward_params
+from wcore.config import (
+    DEFAULT_REWARDS,
+    JOB_KEYS,
+    PAPER_AGENTS,
+    apply_overrides,
+    job_from_config,
+    load_yaml,
+    used_reward_params,
+)
 from wcore.job import MAX_SEED, Job
 from wcore.validate import JobError, as_mapping, check_int, check_number
 
@@ -80,6 +88,35 @@ class SweepConfig:
         data["seed"] = job_seed(self.seed, replicate)
         return job_from_config(data)
 
+    def spec(self, params: dict[str, Any], replicate: int) -> dict[str, Any]:
+        """``self.job(params, replicate).to_dict()``, composed of pieces each built and validated once.
+
+        A job is its world, training and fitness sections and its agents, each a function of
+        the values the point sets in it alone (values constrain each other only within a
+        section, which the grid's checks at submission rely on too), and its seed.  So each
+        distinct section is built once, as part of a whole job, and each agent once at the
+        base rewards, the point's reward values (each checked as a number: all an agent asks
+        of one) put where the agent names them.  This is how the coordinator queues a grid's
+        jobs at tens of thousands a second.
+        """
+        pieces = self._pieces
+        by_section: dict[str, list[tuple[str, Any]]] = {}
+        for path, value in params.items():
+            by_section.setdefault(path.split(".", 1)[0], []).append((path, value))
+        rewards = dict(pieces.rewards)
+        for path, value in by_section.get("rewards", ()):
+            check_number(path, value)
+            rewards[path.removeprefix("rewards.")] = value
+        spec = {section: pieces.section(section, by_section.get(section, []))
+                for section in ("world", "training", "fitness")}
+        spec["agents"] = pieces.agent_list(rewards)
+        spec["seed"] = job_seed(self.seed, replicate)
+        return {key: spec[key] for key in ("world", "agents", "training", "fitness", "seed")}
+
+    @functools.cached_property
+    def _pieces(self) -> _Pieces:
+        return _Pieces(self)
+
     def grid_points(self) -> Iterator[dict[str, Any]]:
         """Every point of the grid, in a fixed order, one at a time."""
         paths = [path for path, _ in self.grid]
@@ -97,6 +134,51 @@ class SweepConfig:
         else:
             d["optuna"] = self.search.to_dict()
         return d
+
+
+class _Pieces:
+    """A sweep's validated job pieces (:meth:`SweepConfig.spec`).
+
+    Sections are keyed by the ``repr`` of the values a point sets there, which tells 1 from
+    1.0 and 0.0 from -0.0 (equal as keys of a dict, different in a job's spec); at most
+    :data:`MAX_PIECES` are kept.  An agent is its validated form at the base rewards with the
+    point's reward values put in the places that name them (each checked as a number when the
+    point set it).
+    """
+
+    def __init__(self, config: SweepConfig):
+        self.config = config
+        agents = config.base.get("agents", PAPER_AGENTS)
+        base = config.job({}, 0).to_dict()["agents"]
+        self.agents = [(base[k], {event: value for event, value in a.get("rewards", {}).items()
+                                  if isinstance(value, str)}, a.get("else"))
+                       for k, a in enumerate(agents)]  # (validated agent, {event: parameter}, else's parameter)
+        self.rewards = {**DEFAULT_REWARDS, **config.base.get("rewards", {})}
+        self.sections: dict[tuple[str, str], dict[str, Any]] = {}
+
+    def section(self, section: str, items: list[tuple[str, Any]]) -> dict[str, Any]:
+        """The section of a job whose point sets ``items`` (path, value) there."""
+        key = (section, repr(items))
+        if key not in self.sections:
+            if len(self.sections) >= MAX_PIECES:
+                self.sections.clear()
+            self.sections[key] = self.config.job(dict(items), 0).to_dict()[section]
+        return self.sections[key]
+
+    def agent_list(self, rewards: dict[str, Any]) -> list[dict[str, Any]]:
+        """The agents with the reward parameters at ``rewards``."""
+        agents = []
+        for agent, named, else_name in self.agents:
+            if named or isinstance(else_name, str):
+                agent = dict(agent, rewards={**agent["rewards"], **{e: rewards[name] for e, name in named.items()}})
+                if isinstance(else_name, str):
+                    agent["else"] = rewards[else_name]
+            agents.append(agent)
+        return agents
+
+
+#: Sections a sweep keeps (a grid's chunk of 1000 points needs at most 1000).
+MAX_PIECES = 4096
 
 
 def parse_sweep_text(text: str, source: str, overrides: list[str]) -> SweepConfig:

@@ -1,0 +1,38 @@
+"""A sweep's job specs composed of cached pieces are exactly the jobs built whole."""
+
+import json
+
+import pytest
+
+from wcore.sweep import parse_sweep
+
+AGENTS = [
+    {"name": "a", "senses": ["i", "f"], "rewards": {"picked_up_food": "r1", "delivered_food": "big"}, "else": "r2"},
+    {"name": "b", "senses": ["n", "p"], "rewards": {"arrived_at_nest": "r1", "encountered_predator": -1}},
+    {"name": "c", "senses": ["p"], "rewards": {"shook_off_predator": 0.5}, "else": "big"},
+]
+
+CONFIGS = {
+    "the paper's rewards": {"grid": {"rewards.r1": [0.1, 1, 0.5], "rewards.r3": [0, 0.2], "rewards.r5": [1e-3, 7]}},
+    "every section": {
+        "replicates": 3,
+        "world": {"size": 10, "food": 4},
+        "grid": {"world.size": [8, 12], "world.nest_radius": [None, 3], "training.gamma": [0.5, 0.9],
+                 "training.q_steps": [100, 200], "fitness.c_p": [0, 2.5], "rewards.r2": [-0.25, 0.0]},
+    },
+    "agents sharing parameters": {"agents": AGENTS, "rewards": {"big": 3, "r1": 0.2},
+                                  "grid": {"rewards.r1": [0.3, 0.4], "rewards.big": [1, 2.0], "world.food": [2, 3]}},
+    "a method and runs": {"world": {"run_steps": 50}, "training": {"method": "hierarchical-q", "test_runs": 3},
+                          "grid": {"rewards.r4": [0.5, -0.5], "training.test_runs": [2, 5]}},
+}
+
+
+@pytest.mark.parametrize("data", CONFIGS.values(), ids=CONFIGS)
+def test_every_jobs_spec_is_the_job_built_whole(data):
+    config = parse_sweep({"name": "specs", "seed": 11, **data})
+    points = list(config.grid_points())
+    for _ in range(2):  # the second time from the cached pieces alone
+        for params in points:
+            for replicate in range(config.replicates):
+                spec = config.spec(params, replicate)
+                assert json.dumps(spec) == json.dumps(config.job(params, replicate).to_dict()), params
