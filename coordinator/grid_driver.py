@@ -43,7 +43,7 @@ def advance(store: Store, sweep: Any, config: SweepConfig, now: float) -> bool:
     if done_points is not None and done_points < config.n_points:
         if store.queued_jobs() >= LOW_WATER:
             return False
-        with store.transaction():
+        with store.transaction(durable=False):  # lost to a power cut, the chunk is queued again
             _queue_chunk(store, config, sweep["id"], done_points, now)
         return True
     if store.open_jobs(sweep["id"]) == 0:

@@ -273,29 +273,42 @@ class Store:
             self.db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
 
     @contextmanager
-    def transaction(self) -> Iterator[sqlite3.Connection]:
+    def transaction(self, durable: bool = True) -> Iterator[sqlite3.Connection]:
         """One write transaction: all of the block's changes, or none of them.
 
         Inside another transaction it is a savepoint: its changes are undone alone if the block
         raises, and they are durable only when the outermost transaction commits (the
         coordinator stores several result messages in one commit so).
+
+        A transaction that is not ``durable`` commits without an fsync (WAL, synchronous
+        NORMAL): it survives the process being killed at any moment, and an OS crash or a
+        power loss may undo it, with every such commit since the last durable one (whose fsync
+        makes the log before it durable too).  For leases, renewals, releases and queued
+        chunks, whose loss only leases or queues work again (a result under a lease the store
+        no longer knows is rejected): never for a result, which is acknowledged only once durable.
         """
         if self.db.in_transaction:
             yield from self._savepoint()
             return
+        if not durable:
+            self.db.execute("PRAGMA synchronous = NORMAL")
         try:
-            self.db.execute("BEGIN IMMEDIATE")
-        except sqlite3.OperationalError as exc:
-            raise StoreError(f"{self.path!r}: {_explain(exc)}") from None
-        try:
-            yield self.db
-            self.db.execute("COMMIT")
-        except BaseException as exc:
-            if self.db.in_transaction:
-                self.db.execute("ROLLBACK")
-            if isinstance(exc, sqlite3.OperationalError):  # read-only, locked, disk full, I/O
+            try:
+                self.db.execute("BEGIN IMMEDIATE")
+            except sqlite3.OperationalError as exc:
                 raise StoreError(f"{self.path!r}: {_explain(exc)}") from None
-            raise
+            try:
+                yield self.db
+                self.db.execute("COMMIT")
+            except BaseException as exc:
+                if self.db.in_transaction:
+                    self.db.execute("ROLLBACK")
+                if isinstance(exc, sqlite3.OperationalError):  # read-only, locked, disk full, I/O
+                    raise StoreError(f"{self.path!r}: {_explain(exc)}") from None
+                raise
+        finally:
+            if not durable:
+                self.db.execute("PRAGMA synchronous = FULL")
 
     def _savepoint(self) -> Iterator[sqlite3.Connection]:
         self._depth += 1
@@ -582,7 +595,7 @@ class Store:
         sweep submitted behind a huge one is not starved.
         """
         now = time.time() if now is None else now
-        with self.transaction() as db:
+        with self.transaction(durable=False) as db:
             sweeps = [row[0] for row in db.execute("SELECT id FROM sweeps WHERE state = ? ORDER BY id",
                                                    (SweepState.RUNNING,))]
             if sweeps:
@@ -608,7 +621,7 @@ class Store:
         """Extend the worker's current leases; returns those it no longer holds."""
         now = time.time() if now is None else now
         lost = []
-        with self.transaction() as db:
+        with self.transaction(durable=False) as db:
             for lease in leases:
                 cur = db.execute(
                     "UPDATE jobs SET deadline = ? WHERE lease = ? AND worker = ? AND state = ?",
@@ -632,7 +645,7 @@ class Store:
         """Leases handed back unstarted: the jobs return to the queue, the attempt uncounted."""
         now = time.time() if now is None else now
         released = 0
-        with self.transaction() as db:
+        with self.transaction(durable=False) as db:
             for lease in leases:
                 cur = db.execute(
                     f"UPDATE jobs SET state = {_WAITING}, lease = NULL, worker = NULL, deadline = NULL,"

@@ -204,6 +204,25 @@ def test_an_empty_file_migrates_to_the_current_schema(tmp_path):
     assert set(TABLES) <= set(content(db))
 
 
+def test_only_transactions_that_may_be_lost_skip_the_fsync(tmp_path):
+    """Leases, renewals, releases and queued chunks commit without an fsync (synchronous NORMAL);
+    everything else, results first, with one (FULL), also after a non-durable transaction failed."""
+    FULL, NORMAL = 2, 1
+    with Store(str(tmp_path / "s.db"), create=True) as store:
+        def synchronous() -> int:
+            return store.db.execute("PRAGMA synchronous").fetchone()[0]
+
+        assert synchronous() == FULL
+        with store.transaction(durable=False):
+            assert synchronous() == NORMAL
+        assert synchronous() == FULL
+        with pytest.raises(RuntimeError), store.transaction(durable=False):
+            raise RuntimeError("the block fails")
+        assert synchronous() == FULL
+        with store.transaction(), store.transaction(durable=False):  # a savepoint: the outer's rule holds
+            assert synchronous() == FULL
+
+
 def test_an_older_store_migrates_and_keeps_its_content(tmp_path):
     db = tmp_path / "v1.db"
     sql(db, MIGRATIONS[0] + "; INSERT INTO sweeps (name, kind, config, source, state, total, created)"

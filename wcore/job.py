@@ -17,6 +17,7 @@ and the value.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -125,7 +126,7 @@ class Agent:
             check_number(f"{path}.rewards.{event}", reward)
         check_number(f"{path}.else", self.else_reward)
 
-    @property
+    @functools.cached_property
     def n_states(self) -> int:
         """Size of this agent's own state space (product of its senses' sizes)."""
         return math.prod(SENSES[s] for s in self.senses)
