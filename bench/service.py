@@ -6,6 +6,10 @@
                 workers and store: jobs per second, end to end.
 ``memory``      the coordinator's resident memory idle, before and after a 1 000 000-job
                 grid is submitted, and while it is being leased.
+``cost``        where the coordinator's time per result goes: its request handlers called in
+                this process on a real store (no Zenoh between), the CPU seconds of leasing,
+                of storing results (checked, stored, committed) and of queueing the grid's
+                next chunks, per job, for the throughput part's jobs.
 ``startup``     ``wsweep run`` on the paper grid (one seed a point, N workers) against a bare
                 ``multiprocessing.Pool(N).map(run_job, jobs)`` over the same jobs, both timed
                 as whole processes (numba cache warm); and the shipped 3-seed grid with one
@@ -104,6 +108,50 @@ def throughput(workers: int, points: int = 4000) -> None:
     with_cluster(workers, run)
 
 
+def cost(workers: int, points: int = 4000, batch: int = 32) -> None:
+    """The coordinator's CPU per job, piece by piece (``workers`` is not used: one caller here)."""
+    import zenoh
+
+    from coordinator.service import Coordinator
+    from wcore import codec
+    from wcore.job import Job
+    from wcore.train import run_job
+    from wire import protocol as p
+    from wire.zconf import ZenohOptions
+
+    values = [round(0.1 + 0.9 * k / (points - 1), 9) for k in range(points)]
+    config = tiny_grid(training={"q_steps": 100, "w_steps": 100, "test_steps": 100}, grid={"rewards.r1": values})
+    spent = {"lease": 0.0, "result": 0.0, "queue": 0.0}
+    options = ZenohOptions(mode="peer", multicast_scouting=False)
+    with tempfile.TemporaryDirectory() as tmp, zenoh.open(options.to_config()) as session:
+        coordinator = Coordinator(f"{tmp}/sweeps.db", options)
+        coordinator.store = Store(coordinator.db_path, create=True)
+        coordinator.wake_publisher = session.declare_publisher(p.KEY_WAKE)
+        coordinator.workers.add("bench")
+        ok, _ = coordinator.handle(p.KEY_SUBMIT, p.SubmitRequest(yaml.safe_dump(config)).encode())
+        assert ok
+        done = 0
+        while done < points:
+            started = time.process_time()
+            ok, reply = coordinator.handle(p.KEY_LEASE, p.LeaseRequest("bench", batch).encode())
+            spent["lease"] += time.process_time() - started
+            grants = p.LeaseReply.decode(reply).grants
+            request = p.ResultRequest("bench", tuple(
+                p.Outcome(g.lease, g.job_id, result=codec.to_wire(run_job(Job.from_dict(g.job)))) for g in grants))
+            payload = request.encode()
+            started = time.process_time()
+            (answer,) = coordinator.handle_results([payload])
+            spent["result"] += time.process_time() - started
+            started = time.process_time()
+            coordinator.advance_sweeps()
+            spent["queue"] += time.process_time() - started
+            done += len(grants)
+        coordinator.store.close()
+    pieces = ", ".join(f"{name} {1e6 * seconds / points:.0f}" for name, seconds in spent.items())
+    print(f"cost: coordinator CPU per job, in process, {batch} jobs a message (us): {pieces}; "
+          f"in all {1e6 * sum(spent.values()) / points:.0f}")
+
+
 def cpu_seconds(pid: int) -> float:
     """User + system CPU seconds a process has used so far."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
@@ -177,11 +225,11 @@ def startup(workers: int) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("part", nargs="?", default="all",
-                        choices=["efficiency", "throughput", "memory", "startup", "all"])
+                        choices=["efficiency", "throughput", "cost", "memory", "startup", "all"])
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
     print(f"machine: {machine()}")
-    for part in ("efficiency", "throughput", "memory", "startup"):
+    for part in ("efficiency", "throughput", "cost", "memory", "startup"):
         if args.part in (part, "all"):
             globals()[part](args.workers)
 

@@ -202,21 +202,25 @@ class Coordinator:
             self._survive_store_fault(self._liveliness_changed, item)
             return
         with item as query:  # the context manager finishes the query, whatever happens
-            self._send(query, key, self._answer(key, query))
+            self._send(query, key, self.handle(key, _payload(query)))
 
     def _dispatch_results(self, items: list[tuple[str, Any, float]]) -> None:
         """Result messages that wait together are stored in one transaction — one commit, one
         fsync for all — and each is answered once that commits; then sweeps advance."""
-        try:
-            with self.store.transaction():
-                answers = [self._answer(p.KEY_RESULT, query) for _, query, _ in items]
-        except StoreError as exc:
-            log.info("deferred %d result message(s): %s", len(items), exc)
-            answers = [(False, p.encode_error(str(exc), retry=True))] * len(items)
-        for (_, query, _), answer in zip(items, answers):
+        answers = self.handle_results([_payload(query) for _, query, _ in items])
+        for (_, query, _), answer in zip(items, answers, strict=True):
             with query:
                 self._send(query, p.KEY_RESULT, answer)
-        self._survive_store_fault(self._advance_sweeps)
+        self._survive_store_fault(self.advance_sweeps)
+
+    def handle_results(self, payloads: list[bytes | None]) -> list[tuple[bool, bytes]]:
+        """The answers to result messages, stored in one transaction (see :meth:`handle`)."""
+        try:
+            with self.store.transaction():
+                return [self.handle(p.KEY_RESULT, raw) for raw in payloads]
+        except StoreError as exc:
+            log.info("deferred %d result message(s): %s", len(payloads), exc)
+            return [(False, p.encode_error(str(exc), retry=True))] * len(payloads)
 
     @staticmethod
     def _send(query: zenoh.Query, key: str, answer: tuple[bool, bytes]) -> None:
@@ -226,10 +230,9 @@ class Coordinator:
         else:
             query.reply_err(payload)
 
-    def _answer(self, key: str, query: zenoh.Query) -> tuple[bool, bytes]:
-        """(True, the reply) or (False, the error reply) to one request; never raises."""
+    def handle(self, key: str, raw: bytes | None) -> tuple[bool, bytes]:
+        """(True, the reply) or (False, the error reply) to one request on ``key``; never raises."""
         try:
-            raw = query.payload.to_bytes() if query.payload is not None else None
             request = p.REQUESTS[key].parse(p.decode(raw, key))
             reply = self._handlers[key](request)
             return True, reply.encode() if isinstance(reply, p.Message) else p.encode(reply)
@@ -255,7 +258,7 @@ class Coordinator:
         if lapsed:
             log.info("%d lease(s) ended; jobs back in the queue", len(lapsed))
             self._wake()
-        self._advance_sweeps()
+        self.advance_sweeps()
 
     def _lapse_unseen(self, now: float) -> list[int]:
         """After a start's grace: the leases of workers whose liveliness token never showed."""
@@ -265,7 +268,7 @@ class Coordinator:
                                        f"{RECONNECT_GRACE:g} s of the coordinator's start", now=now)
         return lapsed
 
-    def _advance_sweeps(self) -> None:
+    def advance_sweeps(self) -> None:
         """Let each running sweep queue what comes next (a grid's next chunk, a GA's next generation,
         a study's next batch).
 
@@ -509,6 +512,10 @@ def driver(kind: str) -> ModuleType:
 
         return optuna_driver
     return ga_driver if kind == "ga" else grid_driver
+
+
+def _payload(query: zenoh.Query) -> bytes | None:
+    return query.payload.to_bytes() if query.payload is not None else None
 
 
 def _named_outcome(raw: Any) -> p.Outcome | None:

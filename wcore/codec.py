@@ -181,13 +181,11 @@ def _check_scalars(d: dict[str, Any]) -> tuple[float, ...]:
     """The scalar fields; returns the ownership split."""
     numbers = [d[name] for name in _NUMBERS]
     numbers.append(d.get("compromise", 0.0))
-    counts = (d["delivered"], d["encounters"])
-    names = (d["code_version"], d["engine"])
     ownership = d["ownership"]
-    if (all(type(v) is float for v in numbers) and all(map(math.isfinite, numbers))
-            and all(type(c) is int and c >= 0 for c in counts)
-            and all(type(v) is str and 0 < len(v) <= 128 for v in names)
-            and type(ownership) is list and all(type(v) is float and math.isfinite(v) for v in ownership)):
+    delivered, encounters, version, engine = d["delivered"], d["encounters"], d["code_version"], d["engine"]
+    if (type(ownership) is list and set(map(type, numbers + ownership)) == {float} and _finite(numbers + ownership)
+            and type(delivered) is int and type(encounters) is int and delivered >= 0 and encounters >= 0
+            and type(version) is str and type(engine) is str and 0 < len(version) <= 128 and 0 < len(engine) <= 128):
         return tuple(ownership)  # the common case, checked at once; else the field at fault is named below
     for name in _NUMBERS:
         check_number(f"result.{name}", d[name])
@@ -197,6 +195,15 @@ def _check_scalars(d: dict[str, Any]) -> tuple[float, ...]:
     for name in ("code_version", "engine"):
         check_name(f"result.{name}", d[name])
     return as_floats("result.ownership", ownership)
+
+
+def _finite(values: list[float]) -> bool:
+    """Whether floats are all finite: their exact sum is (a NaN or an infinity makes it one; a sum
+    too large for a float, or infinities of both signs, raise)."""
+    try:
+        return math.isfinite(math.fsum(values))
+    except (OverflowError, ValueError):
+        return all(map(math.isfinite, values))
 
 
 def _check_scores(d: dict[str, Any], ownership: tuple[float, ...], owners: np.ndarray, job: Job) -> None:
