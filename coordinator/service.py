@@ -335,7 +335,11 @@ class Coordinator:
     def _on_result(self, request: p.ResultRequest) -> p.ResultReply:
         if request.worker not in self.workers:
             raise p.NotNowError(f"result: worker {request.worker!r:.80} has no liveliness token (yet); send again")
-        checked = [self._check_outcome(raw, k) for k, raw in enumerate(request.outcomes)]
+        parsed = [_parse_outcome(raw, k) for k, raw in enumerate(request.outcomes)]
+        results = [o.job_id for o, reason in parsed if not reason and o.result is not None]
+        keys = self.store.jobs_sweep_and_method(results)
+        checked = [(o, reason) if reason or o.result is None else self._check_result(o, k, keys.get(o.job_id))
+                   for k, (o, reason) in enumerate(parsed)]
         acks = iter(self.store.record_outcomes(request.worker, [o for o, reason in checked if not reason],
                                                self.clock()))
         # A refused outcome that names its lease fails that attempt with the reason, if the lease is the
@@ -362,45 +366,36 @@ class Coordinator:
         while stored and stored[0][0] < now - 60:
             stored.popleft()
 
-    def _check_outcome(self, raw: Any, k: int) -> tuple[p.Outcome | None, str]:
-        """``(outcome, "")`` for a well-formed outcome; ``(outcome or None, reason)`` for one refused
-        (the outcome when it names a lease and a job, to record the refusal under that lease).
+    def _check_result(self, outcome: p.Outcome, k: int, key: tuple[int, str] | None) -> tuple[p.Outcome, str]:
+        """``(outcome, "")`` for a result fit to store, ``(outcome, reason)`` for one refused.
 
         A result must be a well-formed :class:`~wcore.job.Result` in its compact
         form (finite numbers throughout) whose tables fit the stored job it claims
-        to be for, computed by the code version its sweep was submitted under.
-        An outcome for no such job is left to the store, which rejects it as an
-        unknown lease.
+        to be for (``key``: its sweep and method), computed by the code version its
+        sweep was submitted under.  An outcome for no such job is left to the
+        store, which rejects it as an unknown lease.
         """
-        what = f"result.outcomes[{k}]"
-        outcome = None
         try:
-            outcome = p.Outcome.parse(raw, what)
-            if outcome.result is not None:
-                job, version = self._job_of(outcome.job_id)
-                codec.check_wire(outcome.result, job)
-                if version is not None and outcome.result["code_version"] != version:
-                    raise JobError("result.code_version", f"computed by wsweep {outcome.result['code_version']!r:.40}"
-                                   f", but its sweep runs wsweep {version}: a mixed cluster is refused")
+            job, version = self._job_of(outcome.job_id, key)
+            codec.check_wire(outcome.result, job)
+            if version is not None and outcome.result["code_version"] != version:
+                raise JobError("result.code_version", f"computed by wsweep {outcome.result['code_version']!r:.40}"
+                               f", but its sweep runs wsweep {version}: a mixed cluster is refused")
             return outcome, ""
-        except p.ProtocolError as exc:
-            reason = str(exc)
-            outcome = _named_outcome(raw)
         except JobError as exc:
-            reason = f"{what}.{exc}"
+            reason = f"result.outcomes[{k}].{exc}"
         log.warning("rejected outcome: %.500s", reason)
         return outcome, reason
 
-    def _job_of(self, job_id: int) -> tuple[Job | None, str | None]:
-        """A job of the sweep and method of job ``job_id`` — what its result must fit — and the
-        sweep's code version; (None, None) if there is no such job.
+    def _job_of(self, job_id: int, key: tuple[int, str] | None) -> tuple[Job | None, str | None]:
+        """A job of the sweep and method ``key`` of job ``job_id`` — what its result must fit — and
+        the sweep's code version; (None, None) if there is no such job (``key`` None).
 
         The jobs of a sweep differ in rewards, world, training or seed, never in
         their agents' senses, so one parsed job per sweep and action-selection
         method (which sets the result's own tables and whether a state may be a
         compromise) serves every result.
         """
-        key = self.store.job_sweep_and_method(job_id)
         if key is None:
             return None, None
         if key not in self.shape_jobs:
@@ -516,6 +511,16 @@ def driver(kind: str) -> ModuleType:
 
 def _payload(query: zenoh.Query) -> bytes | None:
     return query.payload.to_bytes() if query.payload is not None else None
+
+
+def _parse_outcome(raw: Any, k: int) -> tuple[p.Outcome | None, str]:
+    """``(outcome, "")`` for a well-formed outcome; ``(outcome or None, reason)`` for a malformed one
+    (the outcome when it names a lease and a job, to record the refusal under that lease)."""
+    try:
+        return p.Outcome.parse(raw, f"result.outcomes[{k}]"), ""
+    except p.ProtocolError as exc:
+        log.warning("rejected outcome: %.500s", exc)
+        return _named_outcome(raw), str(exc)
 
 
 def _named_outcome(raw: Any) -> p.Outcome | None:

@@ -807,12 +807,12 @@ class Store:
             (sweep_id,),
         ).fetchall()
 
-    def job_sweep_and_method(self, job_id: int) -> tuple[int, str] | None:
-        """The sweep a job belongs to and its action-selection method, or None if there is no such job."""
-        row = self.db.execute(
-            "SELECT sweep_id, json_extract(spec, '$.training.method') FROM jobs WHERE id = ?", (job_id,)
-        ).fetchone()
-        return None if row is None else (row[0], row[1])
+    def jobs_sweep_and_method(self, job_ids: list[int]) -> dict[int, tuple[int, str]]:
+        """The sweep and the action-selection method of each of these jobs that exists (a batch: at most
+        ``MAX_BATCH`` ids, far below SQLite's limit on parameters)."""
+        return {row[0]: (row[1], row[2]) for row in self.db.execute(
+            "SELECT id, sweep_id, json_extract(spec, '$.training.method') FROM jobs"
+            f" WHERE id IN ({','.join('?' * len(job_ids))})", job_ids)}
 
     def job_spec(self, job_id: int) -> dict[str, Any]:
         """A job's spec (the wcore Job as plain data)."""
