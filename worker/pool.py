@@ -2,16 +2,20 @@
 
 Each process opens its own Zenoh session (processes are started with the
 ``spawn`` method, so nothing forks after ``zenoh.open``), declares its
-liveliness token and runs :class:`worker.loop.Worker`.  The parent only
+liveliness token and runs :class:`worker.loop.Worker`.  Its :class:`Pool` only
 supervises: it restarts a child that died, and on Ctrl-C or SIGTERM lets every
 child finish the job in hand, send its outcomes and hand back what it had not
 started.  A second Ctrl-C stops at once (the coordinator re-leases the jobs).
+``wsweep worker`` supervises from a process of its own (:func:`run_pool`);
+``wsweep run`` from a thread of its own process (:class:`wsweep.cluster.LocalCluster`).
 """
 
 from __future__ import annotations
 
+import importlib
 import logging
 import multiprocessing
+import multiprocessing.connection
 import os
 import signal
 import threading
@@ -42,6 +46,9 @@ def run_worker(settings: WorkerSettings, watch_parent: int | None = None) -> Sta
     logging.basicConfig(level=settings.log_level, format="%(asctime)s %(name)s[%(process)d] %(message)s")
     where = ", ".join(settings.zenoh.connect) or "a router found by scouting"
     log.info("connecting to %s", where)
+    # numba and the kernel load while Zenoh connects (it lets go of the GIL while it waits); the
+    # Worker's own import of wcore.train waits for this one
+    threading.Thread(target=importlib.import_module, args=("wcore.train",), name="load-kernel", daemon=True).start()
     with zenoh.open(settings.zenoh.to_config()) as session:
         worker = Worker(session, max_jobs=settings.max_jobs, idle_exit=settings.idle_exit)
         _stop_on_signals(worker)
@@ -53,54 +60,111 @@ def run_worker(settings: WorkerSettings, watch_parent: int | None = None) -> Sta
         return stats
 
 
-def run_pool(settings: WorkerSettings, procs: int, parent: int | None = None) -> int:
-    """Run ``procs`` worker processes until they stop; returns an exit status.
+def _child(settings: WorkerSettings, parent: int, own_session: bool) -> None:
+    """A pool's worker process. ``own_session``: first leave the parent's session, so that a terminal's
+    Ctrl-C goes to the parent alone (which stops its children in order). It ends without the
+    interpreter's teardown (numba's takes 0.1-0.2 s): its session is closed and its log flushed."""
+    if own_session:
+        os.setsid()
+    run_worker(settings, parent)
+    logging.shutdown()
+    os._exit(0)
 
-    Each worker is a child process, even when there is one: a child that gave up on a job
-    past its time limit (:data:`worker.loop.EXIT_TIME_LIMIT`) is replaced at once, one that
-    died otherwise after a backoff.  ``parent``: stop (gracefully) when that process is gone.
+
+class Pool:
+    """``procs`` worker processes, each a child process even when there is one: :meth:`supervise`
+    replaces a child that gave up on a job past its time limit (:data:`worker.loop.EXIT_TIME_LIMIT`)
+    at once, one that died otherwise after a backoff.
+
+    ``own_sessions``: the children leave this process's session (see :func:`_child`).
     """
-    ctx = multiprocessing.get_context("spawn")
-    stopping = threading.Event()
-    children: list[multiprocessing.Process] = []
 
-    def start() -> multiprocessing.Process:
-        child = ctx.Process(target=run_worker, args=(settings, os.getpid()), name="wsweep-worker")
+    def __init__(self, settings: WorkerSettings, procs: int, own_sessions: bool = False):
+        self.settings = settings
+        self.procs = procs
+        self.own_sessions = own_sessions
+        self.stopping = threading.Event()
+        self.ended = threading.Event()  # supervise() returned: every child has exited for good
+        self.children: list[multiprocessing.Process] = []
+        self._restarts = 0  # children replaced after dying otherwise than past a time limit
+        self._ctx = multiprocessing.get_context("spawn")
+
+    def start(self) -> None:
+        self.children = [self._start() for _ in range(self.procs)]
+
+    def _start(self) -> multiprocessing.Process:
+        child = self._ctx.Process(target=_child, args=(self.settings, os.getpid(), self.own_sessions),
+                                  name="wsweep-worker")
         child.start()
         return child
 
-    def forward(signum: int, _frame: object) -> None:
-        if stopping.is_set():  # second signal: stop now
-            for child in children:
-                if child.is_alive():
-                    child.kill()
+    def supervise(self, parent: int | None = None) -> int:
+        """Keep the children going until every one has exited; returns an exit status.
+
+        ``parent``: stop (gracefully) when that process is gone.
+        """
+        while True:
+            # Taken first: a child that exits after this is still waited for, and replaced next time.
+            alive = [child.sentinel for child in self.children if child.exitcode is None]
+            if not self._replace_exited() and not alive:
+                break
+            multiprocessing.connection.wait(alive, timeout=1.0)  # until a child exits, or a second passes
+            if parent is not None and os.getppid() != parent and not self.stopping.is_set():
+                log.warning("parent process %d gone; stopping", parent)
+                self.stop(signal.SIGTERM)
+        self.ended.set()
+        return 0 if all(child.exitcode == 0 for child in self.children) else 1
+
+    def _replace_exited(self) -> bool:
+        """Start a fresh process for each child to be replaced; returns whether any was."""
+        replaced = False
+        for k, child in enumerate(self.children):
+            if child.exitcode in (None, 0) or self.stopping.is_set():
+                continue
+            if child.exitcode == EXIT_TIME_LIMIT:
+                log.warning("worker process %d gave up on a job past its time limit; starting a fresh one", child.pid)
+            elif self.settings.idle_exit is None:
+                self._restarts += 1
+                log.warning("worker process %d exited with %s; starting another", child.pid, child.exitcode)
+                time.sleep(compute_backoff(self._restarts, cap=5.0))
+            else:
+                continue
+            self.children[k] = self._start()
+            replaced = True
+        return replaced
+
+    def stop(self, forward: int | None = signal.SIGTERM) -> None:
+        """Let every child finish the job in hand and hand back the rest: send it ``forward`` (None: it
+        got the signal itself, as a terminal's Ctrl-C); a second stop kills the children."""
+        if self.stopping.is_set():
+            self.kill()
             return
-        stopping.set()
-        if signum != signal.SIGINT:  # a terminal's Ctrl-C reaches the children by itself
-            for child in children:
-                if child.is_alive() and child.pid:
-                    os.kill(child.pid, signum)
+        self.stopping.set()
+        if forward is not None:
+            for child in self.children:
+                if child.exitcode is None and child.pid:
+                    os.kill(child.pid, forward)
+
+    def kill(self) -> None:
+        for child in self.children:
+            if child.exitcode is None:
+                child.kill()
+
+
+def run_pool(settings: WorkerSettings, procs: int, parent: int | None = None) -> int:
+    """Run ``procs`` worker processes until they stop; returns an exit status.
+
+    ``parent``: stop (gracefully) when that process is gone.
+    """
+    pool = Pool(settings, procs)
+
+    def forward(signum: int, _frame: object) -> None:
+        pool.stop(None if signum == signal.SIGINT else signum)  # a terminal's Ctrl-C reaches the children by itself
 
     signal.signal(signal.SIGINT, forward)
     signal.signal(signal.SIGTERM, forward)
-    children = [start() for _ in range(procs)]
-    restarts = 0
-    while any(child.is_alive() for child in children):
-        if parent is not None and os.getppid() != parent and not stopping.is_set():
-            log.warning("parent process %d gone; stopping", parent)
-            forward(signal.SIGTERM, None)
-        for k, child in enumerate(children):
-            child.join(timeout=0.2)
-            if child.exitcode == EXIT_TIME_LIMIT and not stopping.is_set():
-                log.warning("worker process %d gave up on a job past its time limit; starting a fresh one",
-                            child.pid)
-                children[k] = start()
-            elif child.exitcode not in (None, 0) and not stopping.is_set() and settings.idle_exit is None:
-                restarts += 1
-                log.warning("worker process %d exited with %s; starting another", child.pid, child.exitcode)
-                time.sleep(compute_backoff(restarts, cap=5.0))
-                children[k] = start()
-    return 0 if all(child.exitcode == 0 for child in children) else 1
+    pool.start()
+    return pool.supervise(parent)
 
 
 def _stop_on_signals(worker: Worker) -> None:
