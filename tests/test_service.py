@@ -1,14 +1,18 @@
 """The sweep service end to end: a real coordinator, real worker processes, Zenoh on loopback."""
 
 import json
+import os
 import signal
 import sqlite3
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import pytest
 
-from coordinator.store import Store
-from tests.service_helpers import tiny_grid, wsweep
+from coordinator.store import Store, StoreError
+from tests.service_helpers import ROOT, Cluster, tiny_grid, wsweep
 from wcore import codec
 from wcore.job import Job, Result
 from wcore.train import run_job
@@ -145,3 +149,62 @@ def test_embedded_run_prints_the_ranked_tables_and_keeps_the_store(tmp_path):
         (sweep,) = store.sweeps()
         assert sweep["state"] == "done"
         assert store.counts(sweep["id"])["done"] == 16
+
+
+def test_embedded_run_replaces_a_worker_process_past_a_jobs_time_limit(tmp_path):
+    """wsweep run supervises its worker processes itself: its one worker process, stopped by a job past
+    its time limit, is replaced, so the job is tried again and the other job is done."""
+    config = tmp_path / "limit.yaml"
+    config.write_text(json.dumps(tiny_grid(retries=1, grid={"training.q_steps": [3000, 200_000_000]},
+                                           training={"w_steps": 0, "test_steps": 1000, "time_limit": 1})))
+    db = tmp_path / "run.db"
+    proc = wsweep("run", str(config), "--workers", "1", "--db", str(db), check=True)
+    assert "gave up on a job past its time limit; starting a fresh one" in proc.stderr, proc.stderr
+    with Store(str(db), readonly=True) as store:
+        (sweep,) = store.sweeps()
+        assert store.counts(sweep["id"]) | {"done": 1, "failed": 1} == store.counts(sweep["id"])
+        rows = {json.loads(row["spec"])["training"]["q_steps"]: row for row in store.jobs_with_results(sweep["id"])}
+    assert rows[200_000_000]["attempts"] == 2 and rows[3000]["body"] is not None
+    assert "Best foragers (highest F)" in proc.stdout
+
+
+def test_an_interrupted_embedded_run_stops_its_workers_in_order_and_its_store_carries_on(tmp_path):
+    """Ctrl-C (SIGINT to the run's process group, as a terminal sends it) reaches the run alone: its
+    workers finish the job in hand, store it and hand back the rest before the coordinator stops, so
+    no job is left leased; a coordinator and a worker started on the store later finish the sweep."""
+    config = tmp_path / "long.yaml"
+    config.write_text(json.dumps(tiny_grid(grid={"rewards.r1": [round(0.1 * k, 1) for k in range(1, 11)],
+                                                 "rewards.r3": [0.1, 0.5]},
+                                           training={"q_steps": 300_000, "w_steps": 300_000, "test_steps": 1000})))
+    db = tmp_path / "sweeps.db"
+    with open(tmp_path / "run.err", "w+") as err:
+        run = subprocess.Popen([sys.executable, "-m", "wsweep", "run", str(config), "--workers", "2", "--db", str(db)],
+                               cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err, start_new_session=True)
+        try:
+            wait_for(lambda: db.exists() and stored_done(db) >= 2, 60, what="two jobs done")
+            os.killpg(run.pid, signal.SIGINT)
+            assert run.wait(60) == 130
+        finally:
+            if run.poll() is None:
+                os.killpg(run.pid, signal.SIGKILL)
+        err.seek(0)
+        assert "interrupted: the store" in err.read()
+    with Store(str(db), readonly=True) as store:
+        (sweep,) = store.sweeps()
+        counts = store.counts(sweep["id"])
+        assert counts["leased"] == 0 and counts["done"] >= 2 and counts["done"] + counts["queued"] == 20, counts
+        assert {a["outcome"] for a in store.attempts()} <= {"stored", "released"}
+    with Cluster(tmp_path) as cluster:
+        cluster.start_coordinator()
+        cluster.start_worker()
+        cluster.wait_done(sweep["id"])
+    assert_one_exact_result_per_job(str(db), sweep["id"], 20)
+
+
+def stored_done(db: Path) -> int:
+    """Jobs done in the store (none before the coordinator has made the file a store)."""
+    try:
+        with Store(str(db), readonly=True) as store:
+            return sum(store.counts(sweep["id"])["done"] for sweep in store.sweeps())
+    except StoreError:
+        return 0

@@ -2,21 +2,25 @@
 (and, for its tests and benchmark, the dashboard).
 
 ``wsweep run``, the benchmarks and the tests all start their clusters here, so
-all three exercise the distributed code path itself: each part is a real
-``wsweep coordinator`` / ``wsweep worker`` process, they talk over Zenoh on
+all three exercise the distributed code path itself: the coordinator is a real
+``wsweep coordinator`` process, each worker a real worker process (a ``wsweep
+worker`` pool, or for ``wsweep run`` a :class:`worker.pool.Pool` supervised from
+this process, one interpreter fewer to start), they talk over Zenoh on
 127.0.0.1 with multicast scouting off, and the client is a Zenoh session of its
 own.  Children are started in sessions of their own (a terminal's Ctrl-C goes
-to the parent, which stops them in order) and with ``--parent``, so they stop
-by themselves if the parent dies.
+to the parent, which stops them in order) and told this process's id, so they
+stop by themselves if the parent dies.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -27,6 +31,7 @@ import zenoh
 
 from coordinator.lifecycle import SweepState
 from wire.zconf import ZenohOptions
+from worker.pool import Pool, WorkerSettings
 from wsweep.client import RemoteService
 
 
@@ -67,6 +72,8 @@ class LocalCluster:
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.coordinator: subprocess.Popen | None = None
         self.workers: list[subprocess.Popen] = []
+        self.pool: Pool | None = None
+        self._supervisor: threading.Thread | None = None
         self.dashboards: list[subprocess.Popen] = []
         self.session: zenoh.Session | None = None
         self.service: RemoteService | None = None
@@ -96,9 +103,14 @@ class LocalCluster:
             "coordinator.log",
         )
         if wait:
-            self.connect()
-            wait_for(self._answers, 60, what="the coordinator to answer")
+            self.wait_coordinator()
         return self.coordinator
+
+    def wait_coordinator(self) -> RemoteService:
+        """The client session, once the coordinator answers it."""
+        service = self.connect()
+        wait_for(self._answers, 60, 0.02, what="the coordinator to answer")
+        return service
 
     def connect(self) -> RemoteService:
         """The client session, opened once (after a coordinator restart it reconnects by itself)."""
@@ -123,6 +135,15 @@ class LocalCluster:
                              *self.verbosity, *extra], log or f"worker{len(self.workers)}.log")
         self.workers.append(worker)
         return worker
+
+    def start_pool(self, procs: int, log_level: int = logging.INFO) -> Pool:
+        """Start ``procs`` worker processes as children of this process, supervised from a thread of
+        it (as ``wsweep worker`` does from a process of its own); they log to this process's stderr."""
+        self.pool = Pool(WorkerSettings(self.client_options(), log_level=log_level), procs, own_sessions=True)
+        self.pool.start()
+        self._supervisor = threading.Thread(target=self.pool.supervise, name="pool", daemon=True)
+        self._supervisor.start()
+        return self.pool
 
     def start_dashboard(self, *source: str) -> tuple[subprocess.Popen, str]:
         """Start ``wsweep dashboard`` on a free port, on this coordinator (or on ``source``, e.g.
@@ -172,8 +193,12 @@ class LocalCluster:
         for worker in self.workers:
             if worker.poll() is None:
                 os.killpg(worker.pid, signal.SIGTERM)
+        if self.pool is not None:
+            self.pool.stop()
         for worker in self.workers:
             _wait_or_kill(worker, timeout)
+        if self._supervisor is not None:
+            self._supervisor.join(timeout)
         if self.coordinator is not None and self.coordinator.poll() is None:
             os.killpg(self.coordinator.pid, signal.SIGTERM)
             _wait_or_kill(self.coordinator, timeout)
@@ -183,6 +208,8 @@ class LocalCluster:
         """Kill whatever still runs and close the client session."""
         for proc in [*self.dashboards, *self.workers, *([self.coordinator] if self.coordinator else [])]:
             self.kill(proc)
+        if self.pool is not None:
+            self.pool.kill()
         if self.session is not None:
             self.session.close()
             self.session = None

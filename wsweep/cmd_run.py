@@ -3,12 +3,15 @@
 It is the distributed service on one machine, not a shortcut around it
 (:class:`wsweep.cluster.LocalCluster`): a coordinator process listens on a free
 loopback port, the worker processes connect to it over Zenoh, and the sweep is
-submitted and followed over Zenoh as ``wsweep submit --wait`` would.
+submitted and followed over Zenoh as ``wsweep submit --wait`` would.  The worker
+processes are this process's children (it supervises them, as ``wsweep worker``
+would) and start with the coordinator, loading the kernel while it comes up.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import sys
 
@@ -18,6 +21,9 @@ from wsweep.client import ServiceError
 from wsweep.cluster import LocalCluster
 from wsweep.cmd_results import print_results
 from wsweep.sweeps import read_config, submit, wait
+
+#: How often the sweep's progress is asked for: its end is seen within this long.
+POLL_SECONDS = 0.1
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -45,13 +51,13 @@ def run(args: argparse.Namespace) -> int:
     text, config = read_config(args.config, args.overrides)
     cluster = LocalCluster(args.db, verbosity=("-v",) if args.verbose else ("-q",))
     try:
-        cluster.start_worker(procs=args.workers)  # workers wait for the coordinator: both start at once
-        cluster.start_coordinator()
-        remote = cluster.connect()
+        cluster.start_coordinator(wait=False)
+        cluster.start_pool(args.workers, logging.DEBUG if args.verbose else logging.WARNING)  # they wait for it
+        remote = cluster.wait_coordinator()
         sweep_id = submit(remote, args.config, text, args.overrides)
         print(f"sweep {sweep_id} '{config.name}': {config.n_jobs} jobs on {args.workers} local workers, "
               f"store {args.db}", flush=True)
-        wait(remote, sweep_id, check=lambda: _check_workers(cluster))
+        wait(remote, sweep_id, poll=POLL_SECONDS, check=lambda: _check_workers(cluster))
         print_results(remote.results(sweep_id), "F", args.top)
     except KeyboardInterrupt:
         print(f"\ninterrupted: the store {args.db} keeps the sweep; carry it on with "
@@ -66,6 +72,6 @@ def _check_workers(cluster: LocalCluster) -> None:
     if cluster.coordinator is not None and cluster.coordinator.poll() is not None:
         raise ServiceError(f"the local coordinator exited (status {cluster.coordinator.returncode}); "
                            "run with -v to see why")
-    if all(worker.poll() is not None for worker in cluster.workers):
-        codes = ", ".join(str(worker.returncode) for worker in cluster.workers)
+    if cluster.pool.ended.is_set():
+        codes = ", ".join(str(child.exitcode) for child in cluster.pool.children)
         raise ServiceError(f"every local worker process exited (exit codes {codes}); run with -v to see why")
