@@ -64,9 +64,10 @@ class ZenohOptions:
             settings.append(("scouting/multicast/enabled", "false", "--no-multicast-scouting"))
         if self.wait_for_router:
             settings.append(("connect/timeout_ms", "-1", "connect/timeout_ms"))
-            # Try again soon at first (a coordinator started alongside is up within a second),
-            # then back off to Zenoh's usual 4 s.
-            settings.append(("connect/retry", '{period_init_ms: 50, period_max_ms: 4000, period_increase_factor: 2}',
+            # Try again soon at first: a coordinator started alongside (up within a second) is found
+            # at most a quarter of the time waited (+ 20 ms) after it listens; backing off to Zenoh's
+            # usual 4 s takes 17 s.
+            settings.append(("connect/retry", "{period_init_ms: 20, period_max_ms: 4000, period_increase_factor: 1.25}",
                              "connect/retry"))
         for item in self.cfg:
             key, sep, value = item.partition(":")
