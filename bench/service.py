@@ -9,7 +9,10 @@
 ``startup``     ``wsweep run`` on the paper grid (one seed a point, N workers) against a bare
                 ``multiprocessing.Pool(N).map(run_job, jobs)`` over the same jobs, both timed
                 as whole processes (numba cache warm); and the shipped 3-seed grid with one
-                worker against two.
+                worker against two (and a bare Pool(1) against Pool(2): what the machine
+                itself gives two processes); each best of three, with where the best run's
+                seconds went (when the sweep was submitted, each worker's first lease and
+                last result, the exit).
 
 ``throughput`` also reports the coordinator's CPU time per result stored (its process
 CPU seconds over the sweep / results), the cost that bounds how many workers one
@@ -25,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import subprocess
@@ -158,20 +162,54 @@ with multiprocessing.get_context("spawn").Pool(int(sys.argv[3])) as pool:
 """
 
 
-def startup(workers: int) -> None:
+def run(db: str, workers: int, *overrides: str) -> tuple[float, str]:
+    """``wsweep run`` on the paper grid as a whole process: its wall seconds, and where they went
+    (seconds after the process started, from the store: when the sweep was submitted, when each
+    worker was first leased a job and stored its last result)."""
+    argv = ["-m", "wsweep", "run", "configs/paper-systematic.yaml", "--workers", str(workers), "--db", db]
+    argv += [arg for override in overrides for arg in ("--set", override)]
+    started = time.time()
+    wall = timed(*argv)
+    with Store(db, readonly=True) as store:
+        (sweep,) = store.sweeps()
+        attempts = store.attempts()
+        results = [row for row in store.jobs_with_results(sweep["id"]) if row["body"] is not None]
+    first: dict[str, float] = {}
+    last: dict[str, float] = {}
+    for attempt in attempts:
+        first[attempt["worker"]] = min(first.get(attempt["worker"], math.inf), attempt["started"] - started)
+    for row in results:
+        last[row["result_worker"]] = max(last.get(row["result_worker"], 0.0), row["stored"] - started)
+    firsts = ", ".join(f"{first[w]:.2f}" for w in sorted(first, key=first.get))
+    lasts = ", ".join(f"{last[w]:.2f}" for w in sorted(last, key=last.get))
+    return wall, (f"submitted {sweep['created'] - started:.2f}, first lease {firsts}, last result {lasts}, "
+                  f"exit {wall:.2f}")
+
+
+def startup(workers: int, repeat: int = 3) -> None:
     paper = "configs/paper-systematic.yaml"
     with tempfile.TemporaryDirectory() as tmp:
-        timed("-m", "wsweep", "run", paper, "--set", "replicates=1", "--workers", str(workers),
-              "--db", f"{tmp}/warm.db")  # fills the numba cache
-        pool = min(timed("-c", POOL, paper, "1", str(workers)) for _ in range(3))
-        runs = [timed("-m", "wsweep", "run", paper, "--set", "replicates=1", "--workers", str(workers),
-                      "--db", f"{tmp}/run{k}.db") for k in range(3)]
-        print(f"startup: paper grid, one seed a point, {workers} workers: Pool({workers}).map {pool:.2f} s, "
-              f"wsweep run {min(runs):.2f} s (best of 3) -> {min(runs) / pool:.2f}x")
-        one = timed("-m", "wsweep", "run", paper, "--workers", "1", "--db", f"{tmp}/one.db")
-        two = timed("-m", "wsweep", "run", paper, "--workers", "2", "--db", f"{tmp}/two.db")
-        print(f"startup: shipped 3-seed grid: 1 worker {one:.2f} s, 2 workers {two:.2f} s -> "
-              f"T(1) / (2 T(2)) = {one / (2 * two):.3f}")
+        run(f"{tmp}/warm.db", workers, "replicates=1")  # fills the numba cache
+        pools, runs = [], []
+        for k in range(repeat):  # in turns: a noisy minute weighs on both
+            pools.append(timed("-c", POOL, paper, "1", str(workers)))
+            runs.append(run(f"{tmp}/run{k}.db", workers, "replicates=1"))
+        best, phases = min(runs)
+        print(f"startup: paper grid, one seed a point, {workers} workers (best of {repeat}): Pool({workers}).map "
+              f"{min(pools):.2f} s, wsweep run {best:.2f} s -> {best / min(pools):.2f}x")
+        print(f"startup: where the best run's seconds went (s after its start): {phases}")
+        one, two, pool_one, pool_two = [], [], [], []
+        for k in range(repeat):
+            one.append(run(f"{tmp}/one{k}.db", 1))
+            two.append(run(f"{tmp}/two{k}.db", 2))
+            pool_one.append(timed("-c", POOL, paper, "3", "1"))
+            pool_two.append(timed("-c", POOL, paper, "3", "2"))
+        (t1, phases1), (t2, phases2) = min(one), min(two)
+        print(f"startup: shipped 3-seed grid (best of {repeat}): 1 worker {t1:.2f} s, 2 workers {t2:.2f} s -> "
+              f"T(1) / (2 T(2)) = {t1 / (2 * t2):.3f}; bare Pool(1) {min(pool_one):.2f} s, Pool(2) "
+              f"{min(pool_two):.2f} s -> {min(pool_one) / (2 * min(pool_two)):.3f}")
+        print(f"startup: 1 worker: {phases1}")
+        print(f"startup: 2 workers: {phases2}")
 
 
 def main() -> None:
