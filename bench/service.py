@@ -9,7 +9,8 @@
 ``cost``        where the coordinator's time per result goes: its request handlers called in
                 this process on a real store (no Zenoh between), the CPU seconds of leasing,
                 of storing results (checked, stored, committed) and of queueing the grid's
-                next chunks, per job, for the throughput part's jobs.
+                next chunks, per job, for the throughput part's jobs and for results as large
+                as the paper's.
 ``startup``     ``wsweep run`` on the paper grid (one seed a point, N workers) against a bare
                 ``multiprocessing.Pool(N).map(run_job, jobs)`` over the same jobs, both timed
                 as whole processes (numba cache warm); and the shipped 3-seed grid with one
@@ -113,7 +114,21 @@ def throughput(workers: int, points: int = 4000) -> None:
 
 
 def cost(workers: int, points: int = 4000, batch: int = 32) -> None:
-    """The coordinator's CPU per job, piece by piece (``workers`` is not used: one caller here)."""
+    """The coordinator's CPU per job, piece by piece, for results of 300-step jobs and for results
+    as large as the paper's (``workers`` is not used: one caller here)."""
+    values = [round(0.1 + 0.9 * k / (points - 1), 9) for k in range(points)]
+    tiny = tiny_grid(training={"q_steps": 100, "w_steps": 100, "test_steps": 100}, grid={"rewards.r1": values})
+    _cost("300-step jobs' results", tiny, points, batch, reuse=None)
+    paper = {**yaml.safe_load(Path("configs/paper-systematic.yaml").read_text()), "replicates": 1,
+             "grid": {"rewards.r1": values}}
+    _cost("paper-size results", paper, points, batch, reuse=8)
+
+
+def _cost(what: str, config: dict, points: int, batch: int, reuse: int | None) -> None:
+    """Lease every job of ``config`` and send results for them, ``batch`` a message, timing the
+    coordinator's handlers.  With ``reuse``, only that many jobs are computed, and their results
+    sent for the others (a grid varying rewards alone: each result fits every job, as its checks
+    go) — paper-size jobs take 50 ms each to compute."""
     import zenoh
 
     from coordinator.service import Coordinator
@@ -123,9 +138,8 @@ def cost(workers: int, points: int = 4000, batch: int = 32) -> None:
     from wire import protocol as p
     from wire.zconf import ZenohOptions
 
-    values = [round(0.1 + 0.9 * k / (points - 1), 9) for k in range(points)]
-    config = tiny_grid(training={"q_steps": 100, "w_steps": 100, "test_steps": 100}, grid={"rewards.r1": values})
     spent = {"lease": 0.0, "result": 0.0, "queue": 0.0}
+    computed: list[dict] = []
     options = ZenohOptions(mode="peer", multicast_scouting=False)
     with tempfile.TemporaryDirectory() as tmp, zenoh.open(options.to_config()) as session:
         coordinator = Coordinator(f"{tmp}/sweeps.db", options)
@@ -134,26 +148,31 @@ def cost(workers: int, points: int = 4000, batch: int = 32) -> None:
         coordinator.workers.add("bench")
         ok, _ = coordinator.handle(p.KEY_SUBMIT, p.SubmitRequest(yaml.safe_dump(config)).encode())
         assert ok
-        done = 0
+        done = size = 0
         while done < points:
             started = time.process_time()
             ok, reply = coordinator.handle(p.KEY_LEASE, p.LeaseRequest("bench", batch).encode())
             spent["lease"] += time.process_time() - started
-            grants = p.LeaseReply.decode(reply).grants
-            request = p.ResultRequest("bench", tuple(
-                p.Outcome(g.lease, g.job_id, result=codec.to_wire(run_job(Job.from_dict(g.job)))) for g in grants))
-            payload = request.encode()
+            outcomes = []
+            for grant in p.LeaseReply.decode(reply).grants:
+                if reuse is None or len(computed) < reuse:
+                    computed.append(codec.to_wire(run_job(Job.from_dict(grant.job))))
+                outcomes.append(p.Outcome(grant.lease, grant.job_id, result=computed[-1 if reuse is None else
+                                                                                     done % reuse]))
+                done += 1
+            payload = p.ResultRequest("bench", tuple(outcomes)).encode()
+            size += len(payload)
             started = time.process_time()
             (answer,) = coordinator.handle_results([payload])
             spent["result"] += time.process_time() - started
+            assert answer[0] and b'"rejected"' not in answer[1], answer
             started = time.process_time()
             coordinator.advance_sweeps()
             spent["queue"] += time.process_time() - started
-            done += len(grants)
         coordinator.store.close()
     pieces = ", ".join(f"{name} {1e6 * seconds / points:.0f}" for name, seconds in spent.items())
-    print(f"cost: coordinator CPU per job, in process, {batch} jobs a message (us): {pieces}; "
-          f"in all {1e6 * sum(spent.values()) / points:.0f}")
+    print(f"cost: {what} ({size / points / 1024:.1f} KB a result), {batch} a message, coordinator CPU per job "
+          f"in process (us): {pieces}; in all {1e6 * sum(spent.values()) / points:.0f}")
 
 
 def cpu_seconds(pid: int) -> float:

@@ -21,8 +21,8 @@ import uuid
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
-from urllib.request import pathname2url
 
 import wcore
 from coordinator.lifecycle import AttemptState, JobState, SweepState
@@ -202,7 +202,7 @@ class Store:
         if not readonly:
             db = sqlite3.connect(self.path, timeout=timeout, isolation_level=None)
         else:
-            uri = f"file:{pathname2url(os.path.abspath(self.path))}?mode=ro"
+            uri = f"{Path(os.path.abspath(self.path)).as_uri()}?mode=ro"
             db = sqlite3.connect(uri, uri=True, timeout=timeout, isolation_level=None)
             try:
                 db.execute("PRAGMA user_version").fetchone()

@@ -192,7 +192,7 @@ class LocalCluster:
         """Stop in order: workers first (SIGTERM: each hands back what it holds), then the coordinator."""
         for worker in self.workers:
             if worker.poll() is None:
-                os.killpg(worker.pid, signal.SIGTERM)
+                os.kill(worker.pid, signal.SIGTERM)  # its pool passes it on to each worker process, once
         if self.pool is not None:
             self.pool.stop()
         for worker in self.workers:
