@@ -85,13 +85,16 @@ def with_cluster(workers: int, fn, **kw):
 
 def efficiency(workers: int) -> None:
     def run(cluster: LocalCluster) -> None:
+        cpu_before = cpu_seconds(cluster.coordinator.pid)
         sweep_id = cluster.submit(yaml.safe_load(Path("configs/paper-systematic.yaml").read_text()))
         cluster.wait_done(sweep_id, timeout=600)
+        cpu = cpu_seconds(cluster.coordinator.pid) - cpu_before
         wall, job_seconds, n = span(cluster.db, sweep_id)
         ideal = job_seconds / workers
         print(f"efficiency: paper grid, {n} jobs, {workers} workers: wall {wall:.2f} s, "
               f"sum of job times {job_seconds:.2f} s, (sum)/{workers} = {ideal:.2f} s -> "
-              f"wall is {100 * (wall / ideal - 1):+.1f}% of ideal (parallel efficiency {100 * ideal / wall:.1f}%)")
+              f"wall is {100 * (wall / ideal - 1):+.1f}% of ideal (parallel efficiency {100 * ideal / wall:.1f}%); "
+              f"coordinator CPU {cpu:.2f} s = {1e3 * cpu / n:.2f} ms per result stored")
 
     with_cluster(workers, run)
 

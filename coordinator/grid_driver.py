@@ -41,12 +41,12 @@ def advance(store: Store, sweep: Any, config: SweepConfig, now: float) -> bool:
     """
     done_points = sweep["materialized"]
     if done_points is not None and done_points < config.n_points:
-        if store.queued_jobs() >= LOW_WATER:
+        if store.queued_jobs(limit=LOW_WATER) >= LOW_WATER:
             return False
         with store.transaction(durable=False):  # lost to a power cut, the chunk is queued again
             _queue_chunk(store, config, sweep["id"], done_points, now)
         return True
-    if store.open_jobs(sweep["id"]) == 0:
+    if not store.has_open_jobs(sweep["id"]):
         with store.transaction():
             store.finish_sweep(sweep["id"], now)
         log.info("sweep %d (%s) finished", sweep["id"], sweep["name"])

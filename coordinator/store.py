@@ -133,6 +133,12 @@ MIGRATIONS: tuple[str, ...] = (
     -- Leasing takes the oldest ready jobs of each running sweep in turn (round robin).
     CREATE INDEX jobs_sweep_ready ON jobs (sweep_id, state, not_before, id);
     """,
+    """
+    -- ... in the order of their ids, read straight off this index: the oldest queued jobs come first and
+    -- the few still in a retry's backoff are skipped, rather than every queued job sorted at each lease.
+    CREATE INDEX jobs_sweep_queue ON jobs (sweep_id, state, id);
+    DROP INDEX jobs_sweep_ready;
+    """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 
@@ -533,9 +539,10 @@ class Store:
         """Inside a transaction: the grid's first ``points`` points now have their jobs stored."""
         self.db.execute("UPDATE sweeps SET materialized = ? WHERE id = ?", (points, sweep_id))
 
-    def queued_jobs(self) -> int:
-        """Jobs waiting in the queue, all sweeps together."""
-        return self.db.execute("SELECT COUNT(*) FROM jobs WHERE state = ?", (JobState.QUEUED,)).fetchone()[0]
+    def queued_jobs(self, limit: int) -> int:
+        """Jobs waiting in the queue, all sweeps together, counted up to ``limit``."""
+        return self.db.execute("SELECT COUNT(*) FROM (SELECT 1 FROM jobs WHERE state = ? LIMIT ?)",
+                               (JobState.QUEUED, limit)).fetchone()[0]
 
     def insert_jobs(self, sweep_id: int, jobs: Iterable[NewJob], max_attempts: int, now: float) -> None:
         """Inside a transaction: queue new jobs."""
@@ -568,11 +575,10 @@ class Store:
             counts[row[0]] = row[1]
         return counts
 
-    def open_jobs(self, sweep_id: int) -> int:
-        """Jobs of a sweep still queued or leased."""
-        return self.db.execute(
-            "SELECT COUNT(*) FROM jobs WHERE sweep_id = ? AND state IN (?, ?)", (sweep_id, *OPEN)
-        ).fetchone()[0]
+    def has_open_jobs(self, sweep_id: int) -> bool:
+        """Whether a job of the sweep is still queued or leased."""
+        return self.db.execute("SELECT 1 FROM jobs WHERE sweep_id = ? AND state IN (?, ?) LIMIT 1",
+                               (sweep_id, *OPEN)).fetchone() is not None
 
     def finish_sweep(self, sweep_id: int, now: float) -> None:
         """Inside a transaction: mark a sweep done."""
@@ -601,8 +607,8 @@ class Store:
             if sweeps:
                 self._turn = (self._turn + 1) % len(sweeps)
                 sweeps = sweeps[self._turn:] + sweeps[:self._turn]
-            ready = [db.execute("SELECT id, sweep_id, spec FROM jobs WHERE sweep_id = ? AND state = ?"
-                                " AND not_before <= ? ORDER BY id LIMIT ?",
+            ready = [db.execute("SELECT id, sweep_id, spec FROM jobs INDEXED BY jobs_sweep_queue WHERE sweep_id = ?"
+                                " AND state = ? AND not_before <= ? ORDER BY id LIMIT ?",
                                 (sweep, JobState.QUEUED, now, n)).fetchall() for sweep in sweeps]
             rows = [row for turn in itertools.zip_longest(*ready) for row in turn if row is not None][:n]
             leases = [Lease(uuid.uuid4().hex, row["id"], row["sweep_id"], row["spec"]) for row in rows]
