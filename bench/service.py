@@ -26,7 +26,7 @@ coordinator can feed.
 Every part runs a real coordinator process and real worker processes over Zenoh
 on 127.0.0.1 (scouting off), as the tests do.
 
-    python bench/service.py [efficiency|throughput|memory|startup|all] [--workers 2]
+    python bench/service.py [efficiency|throughput|cost|memory|startup|all] [--workers 2] [--batch-seconds S]
 """
 
 from __future__ import annotations
@@ -70,13 +70,17 @@ def tiny_grid(training: dict, grid: dict) -> dict:
     return {**config, "replicates": 1, "world": {"size": 8, "food": 3}, "training": training, "grid": grid}
 
 
+#: ``wsweep worker --batch-seconds`` for the workers of the benchmarks (None: the default).
+BATCH_SECONDS: str | None = None
+
+
 def with_cluster(workers: int, fn, **kw):
     with tempfile.TemporaryDirectory() as tmp:
         cluster = LocalCluster(Path(tmp) / "sweeps.db", log_dir=tmp, verbosity=("-q",), **kw)
         try:
             cluster.start_coordinator()
             for _ in range(workers):
-                cluster.start_worker()
+                cluster.start_worker(*(("--batch-seconds", BATCH_SECONDS) if BATCH_SECONDS else ()))
             wait_for(lambda: len(cluster.service.status(None)["workers"]) == workers, 60, what="the workers")
             return fn(cluster)
         finally:
@@ -287,7 +291,10 @@ def main() -> None:
     parser.add_argument("part", nargs="?", default="all",
                         choices=["efficiency", "throughput", "cost", "memory", "startup", "all"])
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--batch-seconds", help="the workers' --batch-seconds (default: theirs)")
     args = parser.parse_args()
+    global BATCH_SECONDS
+    BATCH_SECONDS = args.batch_seconds
     print(f"machine: {machine()}")
     for part in ("efficiency", "throughput", "cost", "memory", "startup"):
         if args.part in (part, "all"):

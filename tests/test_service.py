@@ -208,3 +208,25 @@ def stored_done(db: Path) -> int:
             return sum(store.counts(sweep["id"])["done"] for sweep in store.sweeps())
     except StoreError:
         return 0
+
+
+def test_a_worker_told_a_longer_batch_leases_and_reports_in_fewer_messages(cluster):
+    """``--batch-seconds``: leases of about that much work, results sent at least every half of it;
+    the results are the same."""
+    cluster.start_coordinator()
+    config = tiny_grid(replicates=12, training={"q_steps": 50_000, "w_steps": 50_000, "test_steps": 10_000})
+    messages = {}
+    for batch in ("0.1", "2"):
+        worker = cluster.start_worker("--batch-seconds", batch)
+        sweep_id = cluster.submit({**config, "name": f"batch-{batch}"})
+        cluster.wait_done(sweep_id)
+        worker.send_signal(signal.SIGTERM)
+        worker.wait(30)
+        assert_one_exact_result_per_job(cluster.db, sweep_id, 48)
+        rows = stored(cluster.db, sweep_id)
+        with Store(cluster.db, readonly=True) as store:
+            jobs = {row["id"] for row in rows}
+            leases = {a["started"] for a in store.attempts() if a["job_id"] in jobs}
+        messages[batch] = (len(leases), len({row["stored"] for row in rows}))  # (lease requests, result messages)
+    # (the first job is timed alone, and with the kernel's loading; the batch grows as jobs are timed)
+    assert messages["0.1"][0] >= 2 * messages["2"][0] and messages["0.1"][1] >= 2 * messages["2"][1], messages

@@ -44,11 +44,11 @@ from wire.backoff import compute_backoff
 
 log = logging.getLogger("wsweep.worker")
 
-#: A batch of leases should hold about this many seconds of work: few round trips for tiny
-#: jobs, no hoarding of long ones at the end of a sweep.
+#: By default a batch of leases holds about this many seconds of work: few round trips for tiny
+#: jobs, no hoarding of long ones at the end of a sweep.  Outcomes travel in batches too, none
+#: waiting longer than half of it to be sent.  A large cluster of long jobs raises it (``wsweep
+#: worker --batch-seconds``): the coordinator's cost per result is mostly per message.
 BATCH_SECONDS = 0.1
-#: Outcomes of short jobs travel in batches; none waits longer than this to be sent.
-SEND_WAIT = 0.05
 #: How long a query to the coordinator may take before it counts as unanswered.
 QUERY_TIMEOUT = 10.0
 #: The lease length assumed until the coordinator's first lease reply says it.
@@ -117,7 +117,8 @@ class Worker:
 
     def __init__(self, session: zenoh.Session, *, worker_id: str | None = None,
                  run_job: Callable[[Job], Result] | None = None, max_jobs: int | None = None,
-                 idle_exit: float | None = None, clock: Callable[[], float] = time.monotonic):
+                 idle_exit: float | None = None, batch_seconds: float = BATCH_SECONDS,
+                 clock: Callable[[], float] = time.monotonic):
         if run_job is None:
             from wcore.train import run_job
         self.session = session
@@ -125,6 +126,7 @@ class Worker:
         self.run_job = run_job
         self.max_jobs = max_jobs
         self.idle_exit = idle_exit
+        self.batch_seconds = batch_seconds
         self.clock = clock
         self.lease_seconds = DEFAULT_LEASE_SECONDS
         self.stats = Stats()
@@ -263,7 +265,7 @@ class Worker:
                 return True
             deadlines = [self._next_renew if renew else now + POLL_SECONDS, now + POLL_SECONDS]
             if self.outbox:
-                deadlines.append(max(self._next_send, self._outbox_since + SEND_WAIT))
+                deadlines.append(max(self._next_send, self._outbox_since + self.batch_seconds / 2))
             if not self.ready:
                 deadlines.append(self._next_poll)
             if self.deadline is not None:
@@ -313,9 +315,9 @@ class Worker:
         return batch
 
     def _batch(self) -> int:
-        """Jobs in a batch: about BATCH_SECONDS of work (one until a job has been timed)."""
+        """Jobs in a batch: about ``batch_seconds`` of work (one until a job has been timed)."""
         average = self.stats.job_seconds / self.stats.jobs if self.stats.jobs else 0.0
-        return 1 if average == 0 else max(1, min(p.MAX_BATCH, int(BATCH_SECONDS / average)))
+        return 1 if average == 0 else max(1, min(p.MAX_BATCH, int(self.batch_seconds / average)))
 
     def _need_jobs(self, now: float) -> bool:
         """(Under self.cond.) Time to ask for leases: less than half a batch in hand ahead of the
@@ -333,10 +335,10 @@ class Worker:
 
     def _send_due(self, now: float) -> bool:
         """(Under self.cond.) Time to send outcomes: half a batch is waiting, or the oldest has
-        waited SEND_WAIT, or there is nothing left to run; not before a backoff ends."""
+        waited half of ``batch_seconds``, or there is nothing left to run; not before a backoff ends."""
         if not self.outbox or now < self._next_send:
             return False
-        return (2 * len(self.outbox) >= self._batch() or now - self._outbox_since >= SEND_WAIT
+        return (2 * len(self.outbox) >= self._batch() or now - self._outbox_since >= self.batch_seconds / 2
                 or not self.ready or self.stopping.is_set() or self.done.is_set())
 
     def _query(self, key: str, request: p.Message, reply_type: type[p.Message]) -> Any:

@@ -26,7 +26,7 @@ import zenoh
 
 from wire.backoff import compute_backoff
 from wire.zconf import ZenohOptions
-from worker.loop import EXIT_TIME_LIMIT, Stats, Worker
+from worker.loop import BATCH_SECONDS, EXIT_TIME_LIMIT, Stats, Worker
 
 log = logging.getLogger("wsweep.worker")
 
@@ -38,6 +38,7 @@ class WorkerSettings:
     zenoh: ZenohOptions
     max_jobs: int | None = None
     idle_exit: float | None = None
+    batch_seconds: float = BATCH_SECONDS
     log_level: int = logging.INFO
 
 
@@ -50,7 +51,8 @@ def run_worker(settings: WorkerSettings, watch_parent: int | None = None) -> Sta
     # Worker's own import of wcore.train waits for this one
     threading.Thread(target=importlib.import_module, args=("wcore.train",), name="load-kernel", daemon=True).start()
     with zenoh.open(settings.zenoh.to_config()) as session:
-        worker = Worker(session, max_jobs=settings.max_jobs, idle_exit=settings.idle_exit)
+        worker = Worker(session, max_jobs=settings.max_jobs, idle_exit=settings.idle_exit,
+                        batch_seconds=settings.batch_seconds)
         _stop_on_signals(worker)
         if watch_parent is not None:
             threading.Thread(target=_watch_parent, args=(worker, watch_parent), daemon=True).start()

@@ -7,6 +7,7 @@ import os
 
 from wcore.validate import JobError
 from wire.zconf import add_zenoh_arguments, options_from_args
+from worker.loop import BATCH_SECONDS
 from worker.pool import WorkerSettings, run_pool
 from wsweep.args import add_parent, add_verbosity, log_level
 
@@ -25,6 +26,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--max-jobs", type=int, help="each process stops after this many jobs")
     parser.add_argument("--idle-exit", type=float, metavar="SECONDS",
                         help="each process stops after this long without work")
+    parser.add_argument("--batch-seconds", type=float, default=BATCH_SECONDS, metavar="SECONDS",
+                        help="lease about this much work at a time, and send results at least every half "
+                        f"of it (default {BATCH_SECONDS:g}; in a cluster of many workers on long jobs, 1 to 2 "
+                        "makes the coordinator's cost per result several times smaller)")
     add_parent(parser)
     add_zenoh_arguments(parser)
     add_verbosity(parser)
@@ -36,10 +41,13 @@ def run(args: argparse.Namespace) -> int:
         raise JobError("--procs", f"must be >= 1, got {args.procs}")
     if args.max_jobs is not None and args.max_jobs < 1:
         raise JobError("--max-jobs", f"must be >= 1, got {args.max_jobs}")
+    if not 0.01 <= args.batch_seconds <= 60:
+        raise JobError("--batch-seconds", f"must be 0.01 to 60 seconds, got {args.batch_seconds:g}")
     settings = WorkerSettings(
         zenoh=options_from_args(args).with_defaults("client", wait_for_router=True),
         max_jobs=args.max_jobs,
         idle_exit=args.idle_exit,
+        batch_seconds=args.batch_seconds,
         log_level=log_level(args),
     )
     return run_pool(settings, args.procs, args.parent)
