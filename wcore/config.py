@@ -182,31 +182,28 @@ def job_from_config(data: Any, *, allowed_extra: set[str] = frozenset()) -> Job:
     agents_data = d.get("agents", PAPER_AGENTS)
     if not isinstance(agents_data, list):
         raise JobError("agents", f"must be a list of agents, got {agents_data!r:.80}")
+    agents = []
+    for k, a in enumerate(agents_data):
+        path = f"agents[{k}]"
+        a = dict(as_mapping(a, path, {"name", "senses", "rewards", "else"}))
+        rewards = as_mapping(a.get("rewards", {}), f"{path}.rewards", None)
+        a["rewards"] = {e: _param(params, v, f"{path}.rewards.{e}") for e, v in rewards.items()}
+        a["else"] = _param(params, a.get("else", 0.0), f"{path}.else")
+        agents.append(a)
     job = {key: d[key] for key in ("world", "training", "fitness", "seed") if key in d}
-    job["agents"] = [agent_from_config(a, params, k) for k, a in enumerate(agents_data)]
-    return Job.from_dict(job)  # the agents validated there, errors naming agents[k]
-
-
-def agent_from_config(agent: Any, params: dict[str, Any], k: int) -> dict[str, Any]:
-    """Agent ``k`` of a job config as a job's agent mapping: each reward named by a parameter
-    replaced by its value in ``params`` (not yet validated)."""
-    path = f"agents[{k}]"
-    a = dict(as_mapping(agent, path, {"name", "senses", "rewards", "else"}))
-    rewards = as_mapping(a.get("rewards", {}), f"{path}.rewards", None)
-    a["rewards"] = {e: _param(params, v, f"{path}.rewards.{e}") for e, v in rewards.items()}
-    a["else"] = _param(params, a.get("else", 0.0), f"{path}.else")
-    return a
+    job["agents"] = agents  # validated by Job.from_dict, errors naming agents[k]
+    return Job.from_dict(job)
 
 
 def used_reward_params(data: Any) -> set[str]:
     """The reward parameters the agents of a (valid) job config name."""
-    return {name for agent in (data or {}).get("agents", PAPER_AGENTS) for name in agent_reward_params(agent)}
-
-
-def agent_reward_params(agent: dict[str, Any]) -> list[str]:
-    """The reward parameters an agent of a (valid) job config names, in order, each once."""
-    values = [*agent.get("rewards", {}).values(), agent.get("else", 0.0)]
-    return list(dict.fromkeys(value for value in values if isinstance(value, str)))
+    agents = (data or {}).get("agents", PAPER_AGENTS)
+    used = set()
+    for agent in agents:
+        for value in [*agent.get("rewards", {}).values(), agent.get("else", 0.0)]:
+            if isinstance(value, str):
+                used.add(value)
+    return used
 
 
 def _param(params: dict[str, Any], value: Any, path: str) -> Any:
