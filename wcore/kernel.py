@@ -47,7 +47,7 @@ import numpy as np
 
 from wcore.job import METHOD_TABLES, METHODS, Agent, Fitness, Job, table_shape
 from wcore.rng import below, initial_state, uniform
-from wcore.wlearning import Outcome, global_reward
+from wcore.wlearning import Outcome, global_rewards
 from wcore.world import (
     ARRIVED_AT_NEST,
     DELIVERED_FOOD,
@@ -227,7 +227,7 @@ def method_tables(job: Job) -> Method:
 @functools.lru_cache(maxsize=64)
 def _r_global(fitness: Fitness) -> np.ndarray:
     # Cached and shared between jobs of the same weights: the kernel only reads it.
-    return np.array([global_reward(fitness.c_f, fitness.c_p, events) for events in range(1 << len(EVENTS))])
+    return np.array(global_rewards(fitness))
 
 
 def run(job: Job) -> Outcome:

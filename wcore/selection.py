@@ -358,7 +358,7 @@ class HierarchicalQ(Rule):
         super().__init__(job, learners, rng)
         self.q_switch = [[0.0] * len(learners) for _ in range(N_FULL_STATES)]
         self.alpha = StepSize(N_FULL_STATES * len(learners))
-        self.r_global = global_rewards(job)
+        self.r_global = global_rewards(job.fitness)
 
     def choose(self, now, learning):
         # training: a uniformly random agent (off-policy, like SPEC's Q phase); the test: the switch's choice
@@ -386,7 +386,7 @@ class MonolithicQ(Rule):
         super().__init__(job, learners, rng)
         self.q_mono = [[0.0] * N_ACTIONS for _ in range(N_FULL_STATES)]
         self.alpha = StepSize(N_FULL_STATES * N_ACTIONS)
-        self.r_global = global_rewards(job)
+        self.r_global = global_rewards(job.fitness)
 
     def update(self, x: Senses, a: int, events: int, y: Senses) -> None:
         """``Q_M(x, a) := (1 - alpha) Q_M(x, a) + alpha (r_G + gamma max_b Q_M(y, b))``."""

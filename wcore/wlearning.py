@@ -49,7 +49,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from wcore.job import Agent, Job
+from wcore.job import Agent, Fitness, Job
 from wcore.rng import Rng
 from wcore.world import (
     DELIVERED_FOOD,
@@ -118,9 +118,9 @@ def global_reward(c_f: float, c_p: float, events: int) -> float:
     return c_f * float(bool(events & DELIVERED_FOOD)) - c_p * float(bool(events & ENCOUNTERED_PREDATOR))
 
 
-def global_rewards(job: Job) -> list[float]:
-    """``r_G`` of every events mask, with the job's fitness weights."""
-    return [global_reward(job.fitness.c_f, job.fitness.c_p, events) for events in range(1 << len(EVENT_BIT))]
+def global_rewards(fitness: Fitness) -> list[float]:
+    """``r_G`` of every events mask, with the fitness weights ``fitness``."""
+    return [global_reward(fitness.c_f, fitness.c_p, events) for events in range(1 << len(EVENT_BIT))]
 
 
 def best_q(q: list[list[float]]) -> list[float]:
