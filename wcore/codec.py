@@ -112,11 +112,7 @@ def check_wire(data: Any, job: Job | None = None) -> Tables:
     owners = np.frombuffer(raw, "<i1", N_FULL_STATES)
     visits = np.frombuffer(raw, "<i8", N_FULL_STATES, N_FULL_STATES)
     floats = np.frombuffer(raw, "<f8", layout.n_floats, _HEAD)
-    lowest = COMPROMISE if job is None or job.training.method in ACTION_METHODS else -1
-    if owners.min() < lowest or owners.max() >= n:
-        raise JobError("result.owners", f"names an agent outside {lowest} .. {n - 1}")
-    if visits.min() < 0:
-        raise JobError("result.visits", "holds a negative count")
+    _check_counts(owners, visits, n, job)
     if not np.isfinite(floats).all():
         k = int(np.argmin(np.isfinite(floats)))
         raise JobError(next(name for name, hi in layout.ends if k < hi), "must hold finite numbers only")
@@ -206,6 +202,16 @@ def _finite(values: list[float]) -> bool:
         return all(map(math.isfinite, values))
 
 
+def _check_counts(owners: np.ndarray, visits: np.ndarray, n: int, job: Job | None) -> None:
+    """Owners name one of the ``n`` agents, -1 or (for a method choosing actions) a compromise;
+    visits are counts."""
+    lowest = COMPROMISE if job is None or job.training.method in ACTION_METHODS else -1
+    if owners.min() < lowest or owners.max() >= n:
+        raise JobError("result.owners", f"names an agent outside {lowest} .. {n - 1}")
+    if visits.min() < 0:
+        raise JobError("result.visits", "holds a negative count")
+
+
 def _check_scores(d: dict[str, Any], ownership: tuple[float, ...], owners: np.ndarray, job: Job) -> None:
     """The scores must be what the counts make under the job (:mod:`wcore.scoring`), exactly:
     F and P from the deliveries and encounters, the fitness from F and P with the job's weights,
@@ -243,11 +249,7 @@ def _check_old(data: dict[str, Any], job: Job | None) -> Tables:
             raise JobError(f"result.{name}", f"has {len(d[name])} tables for a job of {n} agents")
     owners = np.frombuffer(_inflate(d["owners"], "result.owners", N_FULL_STATES), "<i1")
     visits = np.frombuffer(_inflate(d["visits"], "result.visits", 8 * N_FULL_STATES), "<i8")
-    lowest = COMPROMISE if job is None or job.training.method in ACTION_METHODS else -1
-    if owners.min() < lowest or owners.max() >= n:
-        raise JobError("result.owners", f"names an agent outside {lowest} .. {n - 1}")
-    if visits.min() < 0:
-        raise JobError("result.visits", "holds a negative count")
+    _check_counts(owners, visits, n, job)
     W, Q = [], []
     for i in range(n):
         w, q = _plain(d["W"][i], f"result.W[{i}]"), _plain(d["Q"][i], f"result.Q[{i}]")
