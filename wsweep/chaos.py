@@ -69,27 +69,27 @@ GRID = {
     "grid": {"rewards.r1": [0.1, 0.5, 0.9], "rewards.r3": [0.1, 0.5, 0.9]},
 }
 
-GA = {
-    "name": "chaos-ga",
-    "kind": "ga",
+#: What the GA and the study below search over: the same world, training and fitness.
+_SEARCH = {
     "seed": 5,
     "retries": RETRIES,
     "world": {"size": 8, "food": 3, "food_regrows": False, "run_steps": 200},
     "training": {"q_steps": 1_500_000, "w_steps": 500_000, "test_runs": 2},
     "fitness": {"c_f": 10, "c_p": 1},
     "rewards": {"r1": 0, "r2": 0, "r3": 0, "r4": 0, "r5": 0, "r6": 0},
+}
+
+GA = {
+    "name": "chaos-ga",
+    "kind": "ga",
+    **_SEARCH,
     "ga": {"population": 6, "generations": 3, "genes": {"r1": [0, 2], "r3": [0, 2], "r5": [0, 2]}, "seed": 1},
 }
 
 OPTUNA = {
     "name": "chaos-optuna",
     "kind": "optuna",
-    "seed": 5,
-    "retries": RETRIES,
-    "world": {"size": 8, "food": 3, "food_regrows": False, "run_steps": 200},
-    "training": {"q_steps": 1_500_000, "w_steps": 500_000, "test_runs": 2},
-    "fitness": {"c_f": 10, "c_p": 1},
-    "rewards": {"r1": 0, "r2": 0, "r3": 0, "r4": 0, "r5": 0, "r6": 0},
+    **_SEARCH,
     "optuna": {"sampler": "tpe", "budget": 12, "batch": 4, "genes": {"r1": [0, 2], "r3": [0, 2], "r5": [0, 2]},
                "seed": 1},
 }
