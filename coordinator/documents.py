@@ -179,5 +179,5 @@ def job_document(store: Store, job_id: int) -> dict[str, Any]:
         "state": row["state"],
         "error": row["error"],
         "job": json.loads(row["spec"]),
-        "result": codec.from_wire(json.loads(row["body"])).to_dict() if row["body"] is not None else None,
+        "result": None if row["body"] is None else codec.stored_result(row["body"], row["arrays"]).to_dict(),
     }

@@ -233,7 +233,7 @@ class Coordinator:
     def handle(self, key: str, raw: bytes | None) -> tuple[bool, bytes]:
         """(True, the reply) or (False, the error reply) to one request on ``key``; never raises."""
         try:
-            request = p.REQUESTS[key].parse(p.decode(raw, key))
+            request = p.REQUESTS[key].decode(raw, key)
             reply = self._handlers[key](request)
             return True, reply.encode() if isinstance(reply, p.Message) else p.encode(reply)
         except (p.ProtocolError, JobError) as exc:

@@ -10,6 +10,7 @@ store from a newer wsweep is refused, never written.
 
 from __future__ import annotations
 
+import base64
 import fcntl
 import itertools
 import json
@@ -139,12 +140,21 @@ MIGRATIONS: tuple[str, ...] = (
     CREATE INDEX jobs_sweep_queue ON jobs (sweep_id, state, id);
     DROP INDEX jobs_sweep_ready;
     """,
+    """
+    -- A result's tables as the bytes it arrived with (wcore.codec: Zstandard-compressed), apart from
+    -- its JSON body (NULL for results stored before, whose tables are in the body).
+    ALTER TABLE results ADD COLUMN arrays BLOB;
+    -- (sweep_id, state) is a prefix of jobs_sweep_queue: one index fewer to keep at each change of state.
+    DROP INDEX jobs_sweep;
+    """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 
 #: The name of the exported-sweep document (``wsweep export``), and the tables it holds beside the sweep.
 EXPORT_FORMAT = "wsweep-sweep"
 EXPORT_TABLES = ("jobs", "attempts", "results", "generations", "trials")
+#: A table's BLOB columns, base64 text in an export (JSON has no bytes).
+EXPORT_BLOBS = {"results": "arrays"}
 
 #: The states of a job not yet ended.
 OPEN = (JobState.QUEUED, JobState.LEASED)
@@ -437,6 +447,10 @@ class Store:
             for table in ("results", "generations", "trials"):
                 doc[table] = [dict(r) for r in self.db.execute(f"SELECT * FROM {table} WHERE sweep_id = ?"
                                                                " ORDER BY rowid", (sweep_id,))]
+        for table, column in EXPORT_BLOBS.items():
+            for row in doc[table]:
+                if row[column] is not None:
+                    row[column] = base64.b64encode(row[column]).decode("ascii")
         return doc
 
     def import_sweep(self, doc: dict[str, Any], now: float) -> int:
@@ -492,10 +506,14 @@ class Store:
             for k, row in enumerate(d[table]):
                 if row["job_id"] not in jobs:
                     raise JobError(f"export.{table}[{k}].job_id", f"names no job of the sweep: {row['job_id']!r:.20}")
+        for table, column in EXPORT_BLOBS.items():  # base64 in the export: bytes in the store (a copy)
+            d = {**d, table: [row if row[column] is None else
+                              {**row, column: codec.decode64(row[column], f"export.{table}[{k}].{column}")}
+                              for k, row in enumerate(d[table])]}
         for k, row in enumerate(d["results"]):
             try:
-                body = json.loads(row["body"])
-                codec.check_wire(body, Job.from_dict(json.loads(jobs[row["job_id"]]["spec"])))
+                codec.check_wire(codec.from_stored(row["body"], row["arrays"]),
+                                 Job.from_dict(json.loads(jobs[row["job_id"]]["spec"])))
             except (ValueError, TypeError) as exc:
                 raise JobError(f"export.results[{k}].body", str(exc)[:300]) from None
         return d
@@ -611,7 +629,8 @@ class Store:
                                 " AND state = ? AND not_before <= ? ORDER BY id LIMIT ?",
                                 (sweep, JobState.QUEUED, now, n)).fetchall() for sweep in sweeps]
             rows = [row for turn in itertools.zip_longest(*ready) for row in turn if row is not None][:n]
-            leases = [Lease(uuid.uuid4().hex, row["id"], row["sweep_id"], row["spec"]) for row in rows]
+            # A lease id is 128 random bits in hex, as a UUID4's (made in a fifth of the time).
+            leases = [Lease(os.urandom(16).hex(), row["id"], row["sweep_id"], row["spec"]) for row in rows]
             db.executemany(
                 "UPDATE jobs SET state = ?, lease = ?, worker = ?, deadline = ?, attempts = attempts + 1,"
                 " updated = ? WHERE id = ?",
@@ -719,10 +738,10 @@ class Store:
                     settled[outcome.job_id] = ack
                 acks.append(ack)
             db.executemany(
-                "INSERT INTO results (job_id, sweep_id, F, P, fitness, ownership, body, worker, stored)"
-                " VALUES (?,?,?,?,?,?,?,?,?)",
+                "INSERT INTO results (job_id, sweep_id, F, P, fitness, ownership, body, arrays, worker, stored)"
+                " VALUES (?,?,?,?,?,?,?,?,?,?)",
                 [(o.job_id, sweep_id, o.result["F"], o.result["P"], o.result["fitness"],
-                  json.dumps(o.result["ownership"]), json.dumps(o.result, separators=(",", ":")), worker, now)
+                  json.dumps(o.result["ownership"]), *codec.to_stored(o.result), worker, now)
                  for o, sweep_id in stored],
             )
             db.executemany("UPDATE jobs SET state = ?, lease = NULL, deadline = NULL, error = NULL, updated = ?"
@@ -826,7 +845,7 @@ class Store:
 
     def job_detail(self, job_id: int) -> sqlite3.Row | None:
         return self.db.execute(
-            "SELECT j.id, j.sweep_id, j.params, j.spec, j.state, j.error, r.body FROM jobs j"
+            "SELECT j.id, j.sweep_id, j.params, j.spec, j.state, j.error, r.body, r.arrays FROM jobs j"
             " LEFT JOIN results r ON r.job_id = j.id WHERE j.id = ?",
             (job_id,),
         ).fetchone()
@@ -939,9 +958,10 @@ class Store:
 
     def jobs_with_results(self, sweep_id: int) -> list[sqlite3.Row]:
         """Every job of a sweep with its result, if any: ``id, state, spec, attempts, worker, deadline``
-        and ``body, result_worker, stored`` (NULL without a result)."""
+        and ``body, arrays, result_worker, stored`` (NULL without a result)."""
         return self.db.execute(
-            "SELECT j.id, j.state, j.spec, j.attempts, j.worker, j.deadline, r.body, r.worker AS result_worker,"
+            "SELECT j.id, j.state, j.spec, j.attempts, j.worker, j.deadline, r.body, r.arrays,"
+            " r.worker AS result_worker,"
             " r.stored FROM jobs j LEFT JOIN results r ON r.job_id = j.id WHERE j.sweep_id = ? ORDER BY j.id",
             (sweep_id,),
         ).fetchall()

@@ -88,7 +88,7 @@ def test_a_job_that_always_raises_is_retried_then_failed_visibly_and_the_rest_co
     assert len(others) == 3
     for row in others:
         expected = run_job(Job.from_dict(json.loads(row["spec"])))
-        assert codec.from_wire(json.loads(row["body"])).science() == expected.science()
+        assert codec.stored_result(row["body"], row["arrays"]).science() == expected.science()
 
     text = wsweep("status", str(sweep_id), *cluster.connect_args, check=True).stdout
     assert f"failed job {failed['job_id']}" in text and "(3 attempts)" in text and "PoisonedJobError" in text

@@ -30,7 +30,7 @@ def assert_each_done_job_exact(db: str, sweep_id: int) -> list:
     for row in rows:
         if row["body"] is not None:
             expected = run_job(Job.from_dict(json.loads(row["spec"])))
-            assert codec.from_wire(json.loads(row["body"])).science() == expected.science()
+            assert codec.stored_result(row["body"], row["arrays"]).science() == expected.science()
     return rows
 
 
@@ -226,6 +226,8 @@ def test_a_tampered_export_is_refused_naming_the_field_and_nothing_is_written(cl
         ({**doc, "jobs": [{**doc["jobs"][0], "evil); DROP TABLE jobs; --": 1}, *doc["jobs"][1:]]}, "export.jobs[0]"),
         ({**doc, "results": [{**doc["results"][0], "body": json.dumps({**body, "F": body["F"] + 1})},
                              *doc["results"][1:]]}, "export.results[0].body"),
+        ({**doc, "results": [{**doc["results"][0], "arrays": "not base64!"}, *doc["results"][1:]]},
+         "export.results[0].arrays"),
         ({**doc, "attempts": [{**doc["attempts"][0], "job_id": 10**6}, *doc["attempts"][1:]]},
          "export.attempts[0].job_id"),
         ({**doc, "sweep": {**doc["sweep"], "name": ["not", "a", "string"]}}, "export.sweep[0].name"),

@@ -18,6 +18,7 @@ from wcore.train import run_job, trace_test
 from wcore.validate import JobError
 from wcore.wlearning import Learner, Moment, Outcome
 from wcore.world import N_ACTIONS, N_FULL_STATES, Senses
+from wire import protocol as p
 from wsweep.client import LocalService
 
 from .test_viz import make_store, wsweep
@@ -194,12 +195,14 @@ def test_untouched_w_for_methods_learning_none():
 
 
 @pytest.mark.parametrize("method", METHODS)
-def test_result_round_trips_through_json_and_the_wire(method):
+def test_result_round_trips_through_json_the_wire_and_the_store(method):
     job = method_job(method)
     result = run_job(job)
     assert Result.from_dict(json.loads(json.dumps(result.to_dict()))) == result
-    wire = json.loads(json.dumps(codec.to_wire(result)))
+    frame = p.ResultRequest("w", (p.Outcome("l", 1, result=codec.to_wire(result)),)).encode()
+    wire = p.ResultRequest.decode(frame).outcomes[0]["result"]
     codec.check_wire(wire, job)
+    assert codec.from_wire(codec.from_stored(*codec.to_stored(wire))) == result
     assert codec.from_wire(wire) == result
     for name, table in result.tables:
         assert (len(table), len(table[0])) == table_shape(name, len(job.agents))

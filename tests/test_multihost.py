@@ -135,7 +135,7 @@ def assert_one_exact_result_per_job(lan: LanCluster, sweep_id: int, jobs: int) -
     assert len(per_job) == jobs and set(per_job.values()) == {1}
     for row in rows:
         expected = run_job(Job.from_dict(json.loads(row["spec"])))
-        assert codec.from_wire(json.loads(row["body"])).science() == expected.science(), f"job {row['id']}"
+        assert codec.stored_result(row["body"], row["arrays"]).science() == expected.science(), f"job {row['id']}"
 
 
 def test_the_lab_hosts_are_separate_machines(lan):

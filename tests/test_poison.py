@@ -27,7 +27,7 @@ def assert_exact(db: str, sweep_id: int) -> None:
     assert rows and all(row["state"] == "done" for row in rows)
     for row in rows:
         expected = run_job(Job.from_dict(json.loads(row["spec"])))
-        assert codec.from_wire(json.loads(row["body"])).science() == expected.science()
+        assert codec.stored_result(row["body"], row["arrays"]).science() == expected.science()
 
 
 def test_a_sweep_whose_driver_raises_fails_alone(tmp_path):

@@ -35,7 +35,7 @@ def assert_one_exact_result_per_job(db: str, sweep_id: int, expected_jobs: int) 
     for row in rows:
         assert row["body"] is not None, f"job {row['id']} has no result"
         expected = run_job(Job.from_dict(json.loads(row["spec"])))
-        assert codec.from_wire(json.loads(row["body"])).science() == expected.science()
+        assert codec.stored_result(row["body"], row["arrays"]).science() == expected.science()
 
 
 def test_grid_sweep_with_two_workers_gives_the_results_of_train(cluster, tmp_path):
@@ -52,7 +52,8 @@ def test_grid_sweep_with_two_workers_gives_the_results_of_train(cluster, tmp_pat
     spec = tmp_path / "job.json"
     spec.write_text(row["spec"])
     train = wsweep("train", "--config", str(spec), "--json", check=True)
-    assert Result.from_dict(json.loads(train.stdout)).science() == codec.from_wire(json.loads(row["body"])).science()
+    result = codec.stored_result(row["body"], row["arrays"])
+    assert Result.from_dict(json.loads(train.stdout)).science() == result.science()
 
 
 def test_results_over_zenoh_equal_results_from_the_file(cluster):

@@ -178,7 +178,7 @@ def test_a_sweep_runs_with_the_role_files_only(secure):
         rows = store.jobs_with_results(sweep)
     for row in rows:
         expected = run_job(Job.from_dict(json.loads(row["spec"])))
-        assert codec.from_wire(json.loads(row["body"])).science() == expected.science()
+        assert codec.stored_result(row["body"], row["arrays"]).science() == expected.science()
     text = wsweep("results", str(sweep), *secure.role_args("user"), check=True).stdout
     assert "Best foragers" in text
 

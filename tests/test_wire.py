@@ -1,4 +1,4 @@
-"""The compact form of a result (wire and store): exact round trip, and clear errors."""
+"""The compact form of a result (wire and store) and the frames it travels in: exact round trip, and clear errors."""
 
 import base64
 import json
@@ -6,15 +6,21 @@ import zlib
 
 import numpy as np
 import pytest
+import zstandard
 
 from wcore import codec
 from wcore.config import job_from_config
 from wcore.train import run_job
 from wcore.validate import JobError
+from wire.protocol import Outcome, ProtocolError, ResultRequest
 
 
 def deflated(raw: bytes) -> str:
     return base64.b64encode(zlib.compress(raw)).decode()
+
+
+def zstd(raw: bytes, **options) -> bytes:
+    return zstandard.ZstdCompressor(**options).compress(raw)
 
 
 @pytest.fixture(scope="module")
@@ -22,26 +28,45 @@ def result():
     return run_job(job_from_config({"training": {"q_steps": 2000, "w_steps": 2000, "test_steps": 200}, "seed": 4}))
 
 
-def test_the_compact_form_round_trips_exactly_through_json(result):
-    wire = json.loads(json.dumps(codec.to_wire(result)))
-    assert codec.from_wire(wire) == result
-    assert codec.from_wire(wire).to_dict() == result.to_dict()
+def raw_arrays(result) -> bytes:
+    return zstandard.ZstdDecompressor().decompress(codec.to_wire(result)["arrays"])
 
 
-def packed(result, owners=None, visits=None, floats=None) -> str:
-    """The ``arrays`` field of ``result`` with some of its sections replaced by raw bytes."""
+def test_the_compact_form_round_trips_exactly_through_the_store_and_a_frame(result):
     wire = codec.to_wire(result)
-    raw = zlib.decompress(base64.b64decode(wire["arrays"]))
+    assert isinstance(wire["arrays"], bytes)
+    body, arrays = codec.to_stored(wire)
+    assert arrays == wire["arrays"] and "arrays" not in json.loads(body)
+    assert codec.from_wire(codec.from_stored(body, arrays)) == result
+    assert codec.from_wire(codec.from_stored(body, arrays)).to_dict() == result.to_dict()
+    frame = ResultRequest("w", (Outcome("l1", 1, result=wire), Outcome("l2", 2, error="boom"),
+                                Outcome("l3", 3, result=wire))).encode()
+    outcomes = ResultRequest.decode(frame).outcomes
+    assert [o["result"]["arrays"] for o in outcomes if "result" in o] == [wire["arrays"]] * 2
+    assert codec.from_wire(outcomes[2]["result"]) == result
+
+
+def test_results_stored_with_deflated_base64_arrays_read_back_exactly(result):
+    """The form before Zstandard frames: ``arrays`` base64 text of the bytes deflated by zlib."""
+    wire = {**codec.to_wire(result), "arrays": deflated(raw_arrays(result))}
+    body, arrays = codec.to_stored(json.loads(json.dumps(wire)))
+    assert arrays is None
+    assert codec.from_wire(codec.from_stored(body, arrays)) == result
+
+
+def packed(result, owners=None, visits=None, floats=None) -> bytes:
+    """The ``arrays`` field of ``result`` with some of its sections replaced by raw bytes."""
+    raw = raw_arrays(result)
     sections = [raw[:2000], raw[2000:18000], raw[18000:]]
     for k, replacement in enumerate((owners, visits, floats)):
         if replacement is not None:
             sections[k] = replacement
-    return deflated(b"".join(sections))
+    return zstd(b"".join(sections))
 
 
 def nan_at(result, k: int) -> bytes:
     """The float section of ``result`` with its k-th value a NaN."""
-    values = bytearray(zlib.decompress(base64.b64decode(codec.to_wire(result)["arrays"]))[18000:])
+    values = bytearray(raw_arrays(result)[18000:])
     values[8 * k : 8 * k + 8] = b"\0\0\0\0\0\0\xf8\x7f"
     return bytes(values)
 
@@ -52,7 +77,13 @@ def nan_at(result, k: int) -> bytes:
         (lambda d, r: d.pop("arrays"), "result.arrays"),
         (lambda d, r: d.update(extra=1), "result.extra"),
         (lambda d, r: d.update(F="7"), "result.F"),
-        (lambda d, r: d.update(arrays="not base64!"), "result.arrays"),
+        (lambda d, r: d.update(arrays=b"not zstd"), "result.arrays"),
+        (lambda d, r: d.update(arrays=zstd(raw_arrays(r))[:-3]), "result.arrays"),  # cut short
+        (lambda d, r: d.update(arrays=zstd(raw_arrays(r)) + b"x"), "result.arrays"),  # bytes after the frame
+        (lambda d, r: d.update(arrays=zstd(raw_arrays(r), write_content_size=False)), "result.arrays"),  # no size
+        (lambda d, r: d.update(arrays=zstd(b"\0" * 10)), "result.arrays"),  # too short
+        (lambda d, r: d.update(arrays=zstd(b"\0" * 20_000_000)), "result.arrays"),  # declares too much: unread
+        (lambda d, r: d.update(arrays="not base64!"), "result.arrays"),  # the deflated form
         (lambda d, r: d.update(arrays=base64.b64encode(b"\0" * 10).decode()), "result.arrays"),  # not deflated
         (lambda d, r: d.update(arrays=deflated(b"\0" * 10)), "result.arrays"),  # too short
         (lambda d, r: d.update(arrays=deflated(b"\0" * 20_000_000)), "result.arrays"),  # inflates too far
@@ -75,6 +106,24 @@ def test_a_malformed_compact_result_is_rejected_naming_the_field(result, change,
     with pytest.raises(JobError) as err:
         codec.check_wire(wire)
     assert str(err.value).startswith(field)
+
+
+@pytest.mark.parametrize(
+    ("frame", "error"),
+    [
+        (b'{"v":1,"worker":"w","outcomes":[{"lease":"l","job_id":1,"result":{"arrays":5}}]}\nabc',
+         "result.outcomes[0].result.arrays: 5 bytes, but the frame has 3 bytes left"),
+        (b'{"v":1,"worker":"w","outcomes":[{"lease":"l","job_id":1,"result":{"arrays":-1}}]}\nabc',
+         "result.outcomes[0].result.arrays: -1 bytes"),
+        (b'{"v":1,"worker":"w","outcomes":[{"lease":"l","job_id":1,"result":{"arrays":2}}]}\nabc',
+         "result: the frame has 1 bytes after its results' arrays"),
+        (b'{"v":1,\n"worker":"w","outcomes":[]}', "result: not a JSON document"),
+    ],
+)
+def test_a_malformed_frame_is_refused_naming_what_is_wrong(frame, error):
+    with pytest.raises(ProtocolError) as err:
+        ResultRequest.decode(frame)
+    assert str(err.value).startswith(error)
 
 
 def old_form(result) -> dict:

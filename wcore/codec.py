@@ -1,7 +1,8 @@
 """The compact form of a :class:`~wcore.job.Result`: how results travel and are stored.
 
 The scalars of ``Result.to_dict()`` as they are, and every table in one field,
-``arrays``: base64 of the deflated (zlib, level 1) little-endian bytes of ::
+``arrays``: the Zstandard-compressed (level 1, the frame declaring its size)
+little-endian bytes of ::
 
     owners int8[2000] | visits int64[2000] | W float64 | Q float64 | the method's tables float64
 
@@ -10,11 +11,15 @@ tables in :data:`~wcore.job.METHOD_TABLES` order, row-major.  ``states`` (each
 agent's number of states) and ``own`` (the method's table names) say where each
 table lies.  Exact, a few KB for the paper's jobs, and checked with a handful of
 vectorised operations: :func:`check_wire` validates the compact form against
-its job without building a Result, so the coordinator stores what it received.
+its job without building a Result, so the coordinator stores the bytes it
+received.  ``arrays`` is bytes: results travel in binary frames
+(:class:`wire.protocol.ResultRequest`) and are stored in a BLOB column
+(:func:`to_stored`, :func:`from_stored`).
 
-Results stored by wsweep before this form (one base64 field per table:
-``owners``, ``visits``, ``W``, ``Q``, ``tables``) are read too: :func:`check_wire`
-and :func:`from_wire` take either.
+Two earlier forms are read too, from old stores and old exports:
+:func:`check_wire` and :func:`from_wire` take ``arrays`` as text (base64 of the
+same bytes deflated by zlib), and one base64 field per table (``owners``,
+``visits``, ``W``, ``Q``, ``tables``).
 """
 
 from __future__ import annotations
@@ -22,15 +27,18 @@ from __future__ import annotations
 import base64
 import binascii
 import functools
+import json
 import math
+import threading
 import zlib
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import zstandard
 
 from wcore.job import ACTION_METHODS, COMPROMISE, METHOD_TABLES, TABLE_NAMES, Job, Result, table_shape
-from wcore.scoring import fitness, rates, shares
+from wcore.scoring import fitness, owner_counts, rates, shares_of
 from wcore.validate import JobError, as_floats, as_list, as_mapping, check_int, check_name, check_number
 from wcore.world import N_ACTIONS, N_FULL_STATES
 
@@ -57,6 +65,23 @@ class Tables:
     tables: dict[str, np.ndarray]  # the method's, float64[rows, columns]
 
 
+#: Zstandard's compressor and decompressor, one each a thread (each takes ~15 us to make, and
+#: neither may be shared between threads).
+_zstd = threading.local()
+
+
+def _compressor() -> zstandard.ZstdCompressor:
+    if not hasattr(_zstd, "compressor"):
+        _zstd.compressor = zstandard.ZstdCompressor(level=1)
+    return _zstd.compressor
+
+
+def _decompressor() -> zstandard.ZstdDecompressor:
+    if not hasattr(_zstd, "decompressor"):
+        _zstd.decompressor = zstandard.ZstdDecompressor()
+    return _zstd.decompressor
+
+
 def to_wire(result: Result) -> dict[str, Any]:
     d = {name: getattr(result, name) for name in SCALARS}
     d["ownership"] = list(result.ownership)
@@ -65,8 +90,30 @@ def to_wire(result: Result) -> dict[str, Any]:
     floats = np.concatenate([*result.W, *(q.ravel() for q in result.Q), *(t.ravel() for _, t in result.tables)])
     raw = b"".join((result.owners.astype("<i1").tobytes(), result.visits.astype("<i8").tobytes(),
                     floats.astype("<f8", copy=False).tobytes()))
-    d["arrays"] = base64.b64encode(zlib.compress(raw, 1)).decode("ascii")
+    d["arrays"] = _compressor().compress(raw)
     return d
+
+
+def to_stored(data: dict[str, Any]) -> tuple[str, bytes | None]:
+    """A (checked) result as the store keeps it: its JSON body and, apart, its ``arrays`` bytes
+    (None for a result in an earlier form: its tables stay in the body)."""
+    arrays = data.get("arrays")
+    if isinstance(arrays, bytes):
+        return json.dumps({k: v for k, v in data.items() if k != "arrays"}, separators=(",", ":")), arrays
+    return json.dumps(data, separators=(",", ":")), None
+
+
+def from_stored(body: str, arrays: bytes | None) -> dict[str, Any]:
+    """A stored result (:func:`to_stored`) in the compact form again."""
+    data = json.loads(body)
+    if arrays is not None:
+        data["arrays"] = bytes(arrays)
+    return data
+
+
+def stored_result(body: str, arrays: bytes | None) -> Result:
+    """A stored result (:func:`to_stored`) as a Result."""
+    return from_wire(from_stored(body, arrays))
 
 
 def from_wire(data: Any) -> Result:
@@ -108,11 +155,12 @@ def check_wire(data: Any, job: Job | None = None) -> Tables:
     n = len(states)
     if len(ownership) != n:
         raise JobError("result.ownership", f"has {len(ownership)} shares for a result of {n} agents")
-    raw = _inflate(d["arrays"], "result.arrays", layout.size)
+    arrays = d["arrays"]
+    raw = _unpack(arrays, layout.size) if isinstance(arrays, bytes) else _inflate(arrays, "result.arrays", layout.size)
     owners = np.frombuffer(raw, "<i1", N_FULL_STATES)
     visits = np.frombuffer(raw, "<i8", N_FULL_STATES, N_FULL_STATES)
     floats = np.frombuffer(raw, "<f8", layout.n_floats, _HEAD)
-    _check_counts(owners, visits, n, job)
+    counts = _check_counts(owners, visits, n, job)
     if not np.isfinite(floats).all():
         k = int(np.argmin(np.isfinite(floats)))
         raise JobError(next(name for name, hi in layout.ends if k < hi), "must hold finite numbers only")
@@ -121,7 +169,7 @@ def check_wire(data: Any, job: Job | None = None) -> Tables:
                     {name: t.reshape(shape) for name, shape, t in zip(layout.own, layout.shapes, pieces[2 * n:],
                                                                       strict=True)})
     if job is not None:
-        _check_scores(d, ownership, owners, job)
+        _check_scores(d, ownership, counts, job)
     return tables
 
 
@@ -202,21 +250,24 @@ def _finite(values: list[float]) -> bool:
         return all(map(math.isfinite, values))
 
 
-def _check_counts(owners: np.ndarray, visits: np.ndarray, n: int, job: Job | None) -> None:
+def _check_counts(owners: np.ndarray, visits: np.ndarray, n: int, job: Job | None) -> np.ndarray:
     """Owners name one of the ``n`` agents, -1 or (for a method choosing actions) a compromise;
-    visits are counts."""
+    visits are counts.  Returns the owners' :func:`~wcore.scoring.owner_counts`."""
     lowest = COMPROMISE if job is None or job.training.method in ACTION_METHODS else -1
-    if owners.min() < lowest or owners.max() >= n:
+    counts = owner_counts(owners)
+    if counts[n:256 + lowest].any():  # agents past the last, or values below the lowest
         raise JobError("result.owners", f"names an agent outside {lowest} .. {n - 1}")
     if visits.min() < 0:
         raise JobError("result.visits", "holds a negative count")
+    return counts
 
 
-def _check_scores(d: dict[str, Any], ownership: tuple[float, ...], owners: np.ndarray, job: Job) -> None:
+def _check_scores(d: dict[str, Any], ownership: tuple[float, ...], counts: np.ndarray, job: Job) -> None:
     """The scores must be what the counts make under the job (:mod:`wcore.scoring`), exactly:
     F and P from the deliveries and encounters, the fitness from F and P with the job's weights,
-    the ownership split and the compromise share from the owner table.  So a buggy or hostile
-    worker cannot steer a GA or a ranking with numbers its own tables contradict."""
+    the ownership split and the compromise share from the owner table (``counts``: its
+    :func:`~wcore.scoring.owner_counts`).  So a buggy or hostile worker cannot steer a GA or a
+    ranking with numbers its own tables contradict."""
     F, P = rates(job, d["delivered"], d["encounters"])
     for name, value in (("F", F), ("P", P)):
         if d[name] != value:
@@ -225,9 +276,9 @@ def _check_scores(d: dict[str, Any], ownership: tuple[float, ...], owners: np.nd
     expected = fitness(job, F, P)
     if d["fitness"] != expected:
         raise JobError("result.fitness", f"is {d['fitness']!r:.40}, not c_f*F - c_p*P = {expected!r}")
-    if not (owners != -1).any():
+    if counts[255] == N_FULL_STATES:
         raise JobError("result.owners", "owns no state")
-    split, compromise = shares(owners, len(job.agents))
+    split, compromise = shares_of(counts, len(job.agents))
     if ownership != split:
         raise JobError("result.ownership",
                        f"is {list(ownership)!r:.80}, not the owner table's split {list(split)!r:.80}")
@@ -249,7 +300,7 @@ def _check_old(data: dict[str, Any], job: Job | None) -> Tables:
             raise JobError(f"result.{name}", f"has {len(d[name])} tables for a job of {n} agents")
     owners = np.frombuffer(_inflate(d["owners"], "result.owners", N_FULL_STATES), "<i1")
     visits = np.frombuffer(_inflate(d["visits"], "result.visits", 8 * N_FULL_STATES), "<i8")
-    _check_counts(owners, visits, n, job)
+    counts = _check_counts(owners, visits, n, job)
     W, Q = [], []
     for i in range(n):
         w, q = _plain(d["W"][i], f"result.W[{i}]"), _plain(d["Q"][i], f"result.Q[{i}]")
@@ -275,11 +326,12 @@ def _check_old(data: dict[str, Any], job: Job | None) -> Tables:
             raise JobError(f"result.tables.{name}", "must hold finite numbers only")
         tables[name] = table.reshape(rows, columns)
     if job is not None:
-        _check_scores(d, ownership, owners, job)
+        _check_scores(d, ownership, counts, job)
     return Tables(owners, visits, W, Q, tables)
 
 
-def _decode64(text: Any, path: str) -> bytes:
+def decode64(text: Any, path: str) -> bytes:
+    """Base64 text as bytes; a JobError naming ``path`` if it is not."""
     if not isinstance(text, str):
         raise JobError(path, f"must be a base64 string, got {type(text).__name__}")
     try:
@@ -292,7 +344,7 @@ def _inflate(text: Any, path: str, size: int) -> bytes:
     """Base64 of deflated bytes, back as exactly ``size`` bytes (never inflated past them)."""
     inflater = zlib.decompressobj()
     try:
-        raw = inflater.decompress(_decode64(text, path), size + 1)
+        raw = inflater.decompress(decode64(text, path), size + 1)
     except zlib.error:
         raise JobError(path, "is not valid deflate data") from None
     if not inflater.eof or inflater.unconsumed_tail or len(raw) != size:
@@ -300,9 +352,22 @@ def _inflate(text: Any, path: str, size: int) -> bytes:
     return raw
 
 
+def _unpack(packed: bytes, size: int) -> bytes:
+    """A Zstandard frame declaring ``size`` bytes, back as exactly those (never inflated past them:
+    a frame declaring more is refused unread), with nothing after it."""
+    try:
+        declared = zstandard.frame_content_size(packed)
+        if declared == size:
+            return _decompressor().decompress(packed, max_output_size=size, allow_extra_data=False)
+    except zstandard.ZstdError as exc:
+        raise JobError("result.arrays", f"must be a Zstandard frame of {size} bytes ({exc})") from None
+    raise JobError("result.arrays", f"must be a Zstandard frame of {size} bytes; it declares "
+                   f"{'no size' if declared == -1 else declared}")
+
+
 def _plain(text: Any, path: str) -> np.ndarray:
     """Base64 of float64 values, not deflated (the old form's W and Q)."""
-    raw = _decode64(text, path)
+    raw = decode64(text, path)
     if len(raw) % 8:
         raise JobError(path, f"holds {len(raw)} bytes, not a whole number of 8-byte values")
     return np.frombuffer(raw, "<f8")

@@ -32,7 +32,17 @@ def shares(owners: Sequence[int] | np.ndarray, n_agents: int) -> tuple[tuple[flo
 
     ``owners`` holds an agent index, :data:`~wcore.job.COMPROMISE` or -1 (not owned) per state.
     """
-    counts = np.bincount(np.asarray(owners, dtype=np.int64) + 2, minlength=n_agents + 2).tolist()
-    compromise, agents = counts[2 + COMPROMISE], counts[2:]
+    return shares_of(owner_counts(np.asarray(owners, dtype=np.int8)), n_agents)
+
+
+def owner_counts(owners: np.ndarray) -> np.ndarray:
+    """How many states each int8 value owns, indexed by the value's byte: agent ``i`` at ``i``,
+    -1 (not owned) at 255, :data:`~wcore.job.COMPROMISE` at ``256 + COMPROMISE``."""
+    return np.bincount(owners.view(np.uint8), minlength=256)
+
+
+def shares_of(counts: np.ndarray, n_agents: int) -> tuple[tuple[float, ...], float]:
+    """:func:`shares` from :func:`owner_counts`."""
+    compromise, agents = int(counts[256 + COMPROMISE]), counts[:n_agents].tolist()
     total = compromise + sum(agents)
     return tuple(100.0 * c / total for c in agents), 100.0 * compromise / total

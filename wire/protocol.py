@@ -1,7 +1,8 @@
 """The wire protocol between coordinator, workers and users: every byte that crosses.
 
 Every message is one JSON object (UTF-8) carried as a Zenoh query payload or
-reply; every message names the protocol version ``"v": 1``.  Workers *pull*:
+reply; every message names the protocol version ``"v": 1``.  A result message
+carries its results' tables as bytes after the JSON (:class:`ResultRequest`).  Workers *pull*:
 they ask for leases when they have room, so a job is never pushed to a worker
 that cannot take it.  All queries are sent with ``CongestionControl.BLOCK``
 (replies inherit the query's QoS), so nothing is dropped under load.
@@ -205,8 +206,8 @@ class Message:
         return encode(self.fields())
 
     @classmethod
-    def decode(cls, raw: bytes | None) -> Self:
-        return cls.parse(decode(raw, cls.WHAT))
+    def decode(cls, raw: bytes | None, what: str | None = None) -> Self:
+        return cls.parse(decode(raw, what or cls.WHAT))
 
     @classmethod
     def parse(cls, message: dict[str, Any]) -> Self:
@@ -350,7 +351,14 @@ class Outcome:
 @dataclass(frozen=True)
 class ResultRequest(Message):
     """A batch of a worker's outcomes.  Each outcome is parsed on its own (:meth:`Outcome.parse`),
-    so one malformed outcome is refused alone, not with the batch."""
+    so one malformed outcome is refused alone, not with the batch.
+
+    Sent as a frame: the JSON message (one line), a newline, then each result's ``arrays``
+    bytes (:mod:`wcore.codec`) one after another, in the order of the outcomes; in the JSON a
+    result's ``arrays`` is its number of bytes.  So the tables cross as the bytes they are,
+    neither base64 nor JSON, and are stored as received.  A message with no newline is all
+    JSON (its results' ``arrays`` base64 text, the form before frames) and is read so.
+    """
 
     WHAT: ClassVar[str] = "result"
     worker: str
@@ -360,9 +368,47 @@ class ResultRequest(Message):
         return {"worker": self.worker,
                 "outcomes": [o.fields() if isinstance(o, Outcome) else o for o in self.outcomes]}
 
+    def encode(self) -> bytes:
+        fields, packed = self.fields(), []
+        for k, outcome in enumerate(fields["outcomes"]):
+            result = outcome.get("result") if isinstance(outcome, dict) else None
+            if isinstance(result, dict) and isinstance(result.get("arrays"), bytes):
+                packed.append(result["arrays"])
+                fields["outcomes"][k] = {**outcome, "result": {**result, "arrays": len(result["arrays"])}}
+        return b"".join((encode(fields), b"\n", *packed)) if packed else encode(fields)
+
+    @classmethod
+    def decode(cls, raw: bytes | None, what: str | None = None) -> ResultRequest:
+        what = what or cls.WHAT
+        if raw is not None and len(raw) > MAX_REQUEST_BYTES:
+            raise ProtocolError(f"{what}: payload of {len(raw)} bytes exceeds the limit of {MAX_REQUEST_BYTES}")
+        head, newline, packed = raw.partition(b"\n") if raw is not None else (None, b"", b"")
+        request = cls.parse(decode(head, what))
+        if newline:
+            _unpack_arrays(request.outcomes, memoryview(packed), what)
+        return request
+
     @classmethod
     def parse(cls, m: dict[str, Any]) -> ResultRequest:
         return cls(get_str(m, "worker", cls.WHAT), tuple(get_list(m, "outcomes", cls.WHAT)))
+
+
+def _unpack_arrays(outcomes: tuple[Any, ...], packed: memoryview, what: str) -> None:
+    """Give each result of a frame whose ``arrays`` is a byte count its bytes, in order; the counts
+    must take up the bytes after the JSON exactly."""
+    at = 0
+    for k, outcome in enumerate(outcomes):
+        result = outcome.get("result") if isinstance(outcome, dict) else None
+        n = result.get("arrays") if isinstance(result, dict) else None
+        if type(n) is not int:
+            continue
+        if not 0 <= n <= len(packed) - at:
+            raise ProtocolError(f"{what}.outcomes[{k}].result.arrays: {n} bytes, but the frame has "
+                                f"{len(packed) - at} bytes left")
+        result["arrays"] = bytes(packed[at:at + n])
+        at += n
+    if at != len(packed):
+        raise ProtocolError(f"{what}: the frame has {len(packed) - at} bytes after its results' arrays")
 
 
 class Ack(StrEnum):

@@ -46,7 +46,6 @@ import yaml
 from coordinator.lifecycle import AttemptState, JobState, SweepState
 from coordinator.store import Store, StoreError
 from wcore import codec, ga
-from wcore.job import Result
 from wcore.search import objective_values
 from wcore.sweep import parse_sweep_text
 from wcore.train import run_job
@@ -385,7 +384,8 @@ def check(path: str, sweep_id: int, ref: Reference, report: Report) -> None:
                 report.duplicated.append(job["id"])
             if key not in ref.science:
                 report.unexpected.append(job["id"])
-            elif job["body"] is not None and stored_result(job["body"]).science() != ref.science[key]:
+            elif (job["body"] is not None
+                  and codec.stored_result(job["body"], job["arrays"]).science() != ref.science[key]):
                 report.mismatched.append(job["id"])
         report.missing += [-1] * len(set(ref.science) - seen)  # reference jobs never queued
         if ref.generations is not None:
@@ -401,11 +401,6 @@ def check(path: str, sweep_id: int, ref: Reference, report: Report) -> None:
         report.attempts = {}
         for a in attempts:
             report.attempts[a["outcome"]] = report.attempts.get(a["outcome"], 0) + 1
-
-
-def stored_result(body: str) -> Result:
-    """A result as the store keeps it: the compact wire form."""
-    return codec.from_wire(json.loads(body))
 
 
 def _winner(generations: list[tuple[list[Any], list[float] | None]]) -> tuple[Any, float] | None:
