@@ -1,8 +1,9 @@
 """Many worker sessions against one coordinator: its memory per session and the lease round trip.
 
 A real coordinator process on loopback; client processes each hold many Zenoh sessions (one
-per simulated worker), each with its own liveliness token, asking for leases and sending the
-results of the jobs it gets (computed once, up front: the point is the coordinator's side).
+per simulated worker), each with its own liveliness token, asking for leases (four jobs at a
+time; after an empty one, again after the ``retry_after`` it was given, as a worker does) and
+sending the results of the jobs it gets (computed once: the point is the coordinator's side).
 Every job must be done once; the script prints the coordinator's resident memory idle and
 with every session connected (MiB per session beyond its own), its CPU per result, and the
 lease round trip (p50 / p99) as the sessions saw it.
@@ -43,14 +44,20 @@ def clients(endpoint: str, first: int, count: int, until: float, out: multiproce
     tokens = [s.liveliness().declare_token(p.worker_key(n)) for s, n in zip(sessions, names)]
     results: dict[str, dict] = {}  # one result per job spec: the coordinator's work is what is measured
     round_trips, done = [], 0
+    next_ask = [0.0] * count  # as a worker does: after an empty lease, ask again after its retry_after
     while time.time() < until:
-        for session, name in zip(sessions, names):
+        for k, (session, name) in enumerate(zip(sessions, names)):
+            if time.monotonic() < next_ask[k]:
+                continue
             started = time.perf_counter()
             answer = p.ask(session, p.KEY_LEASE, p.LeaseRequest(name, 4).encode(), 10)
             round_trips.append(time.perf_counter() - started)
             if answer is None or answer.ok is None:
                 continue
-            grants = p.LeaseReply.decode(answer.ok).grants
+            lease = p.LeaseReply.decode(answer.ok)
+            grants = lease.grants
+            if not grants:
+                next_ask[k] = time.monotonic() + lease.retry_after
             outcomes = []
             for grant in grants:
                 key = json.dumps(grant.job, sort_keys=True)

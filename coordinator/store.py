@@ -568,7 +568,8 @@ class Store:
             "INSERT INTO jobs (sweep_id, generation, point, replicate, params, spec, state, max_attempts, updated)"
             " VALUES (?,?,?,?,?,?,?,?,?)",
             (
-                (sweep_id, j.generation, j.point, j.replicate, json.dumps(j.params), json.dumps(j.spec),
+                # params as json.dumps writes them: the GA and study drivers find points by that text
+                (sweep_id, j.generation, j.point, j.replicate, json.dumps(j.params), codec.dumps(j.spec),
                  JobState.QUEUED, max_attempts, now)
                 for j in jobs
             ),
@@ -741,7 +742,7 @@ class Store:
                 "INSERT INTO results (job_id, sweep_id, F, P, fitness, ownership, body, arrays, worker, stored)"
                 " VALUES (?,?,?,?,?,?,?,?,?,?)",
                 [(o.job_id, sweep_id, o.result["F"], o.result["P"], o.result["fitness"],
-                  json.dumps(o.result["ownership"]), *codec.to_stored(o.result), worker, now)
+                  codec.dumps(o.result["ownership"]), *codec.to_stored(o.result), worker, now)
                  for o, sweep_id in stored],
             )
             db.executemany("UPDATE jobs SET state = ?, lease = NULL, deadline = NULL, error = NULL, updated = ?"

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import orjson
 import zstandard
 
 from wcore.job import ACTION_METHODS, COMPROMISE, METHOD_TABLES, TABLE_NAMES, Job, Result, table_shape
@@ -94,13 +95,20 @@ def to_wire(result: Result) -> dict[str, Any]:
     return d
 
 
+def dumps(value: Any) -> str:
+    """Compact JSON text of checked plain data (every float finite: orjson would write a NaN as
+    null), numpy scalars as numbers — what the coordinator stores, at a tenth of ``json.dumps``'s
+    cost."""
+    return orjson.dumps(value, option=orjson.OPT_SERIALIZE_NUMPY).decode()
+
+
 def to_stored(data: dict[str, Any]) -> tuple[str, bytes | None]:
-    """A (checked) result as the store keeps it: its JSON body and, apart, its ``arrays`` bytes
+    """A checked result as the store keeps it: its JSON body and, apart, its ``arrays`` bytes
     (None for a result in an earlier form: its tables stay in the body)."""
     arrays = data.get("arrays")
     if isinstance(arrays, bytes):
-        return json.dumps({k: v for k, v in data.items() if k != "arrays"}, separators=(",", ":")), arrays
-    return json.dumps(data, separators=(",", ":")), None
+        return dumps({k: v for k, v in data.items() if k != "arrays"}), arrays
+    return dumps(data), None
 
 
 def from_stored(body: str, arrays: bytes | None) -> dict[str, Any]:
