@@ -65,6 +65,8 @@ RECONNECT_GRACE = 10.0
 GROUP_COMMIT = 32
 #: How soon a worker whose liveliness token is not seen yet should ask again for leases.
 UNSEEN_RETRY = 0.2
+#: The queue is counted up to this many jobs (:meth:`Coordinator._count_queue`).
+QUEUE_COUNT_LIMIT = 8192
 
 
 def steady_clock() -> Callable[[], float]:
@@ -88,6 +90,7 @@ class Coordinator:
         self.stored: dict[str, collections.deque[tuple[float, int]]] = {}  # worker -> (when, results stored)
         self.configs: dict[int, SweepConfig] = {}
         self.shape_jobs: dict[tuple[int, str], tuple[Job, str | None]] = {}  # per sweep and method: see _job_of
+        self.queued = 0  # jobs waiting, as last counted, less those leased since: see _on_lease
         self.lock: CoordinatorLock | None = None
         self._grace_until: float | None = None  # until then, leases of workers not seen yet are kept
         self.stopping = threading.Event()
@@ -259,6 +262,7 @@ class Coordinator:
             log.info("%d lease(s) ended; jobs back in the queue", len(lapsed))
             self._wake()
         self.advance_sweeps()
+        self._count_queue()
 
     def _lapse_unseen(self, now: float) -> list[int]:
         """After a start's grace: the leases of workers whose liveliness token never showed."""
@@ -294,7 +298,12 @@ class Coordinator:
         return self.configs[sweep["id"]]
 
     def _wake(self) -> None:
+        """Jobs were queued: count the queue, and tell idle workers to ask now."""
+        self._count_queue()
         self.wake_publisher.put(p.WAKE)
+
+    def _count_queue(self) -> None:
+        self.queued = self.store.queued_jobs(limit=QUEUE_COUNT_LIMIT)
 
     def _liveliness_changed(self, sample: zenoh.Sample) -> None:
         worker = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -314,7 +323,12 @@ class Coordinator:
         if request.worker not in self.workers:  # no token (yet): nothing to lease, ask again soon
             return p.LeaseReply((), self.lease_seconds, UNSEEN_RETRY)
         now = self.clock()
-        leases = self.store.lease(request.worker, request.max, self.lease_seconds, now)
+        # A fair share of the queue: a worker may ask for seconds of work at a time (few messages
+        # for long jobs), but as the queue runs short each lease shrinks, down to one job, so
+        # the last jobs spread over the workers rather than wait in one worker's hand.
+        share = max(1, min(request.max, self.queued // (2 * len(self.workers))))
+        leases = self.store.lease(request.worker, share, self.lease_seconds, now)
+        self.queued -= len(leases)
         retry_after = 0.0
         if not leases:
             ready = self.store.next_ready_time()

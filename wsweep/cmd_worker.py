@@ -27,9 +27,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--idle-exit", type=float, metavar="SECONDS",
                         help="each process stops after this long without work")
     parser.add_argument("--batch-seconds", type=float, default=BATCH_SECONDS, metavar="SECONDS",
-                        help="lease about this much work at a time, and send results at least every half "
-                        f"of it (default {BATCH_SECONDS:g}; in a cluster of many workers on long jobs, 1 to 2 "
-                        "makes the coordinator's cost per result several times smaller)")
+                        help="ask for about this much work at a time, and send results at least every half "
+                        f"of it (default {BATCH_SECONDS:g}; the coordinator trims each lease to a fair share "
+                        "of its queue, so the end of a sweep is not held up; on jobs of a few milliseconds "
+                        "a smaller value shows results sooner)")
     add_parent(parser)
     add_zenoh_arguments(parser)
     add_verbosity(parser)
