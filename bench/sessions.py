@@ -6,9 +6,10 @@ time; after an empty one, again after the ``retry_after`` it was given, as a wor
 sending the results of the jobs it gets (computed once: the point is the coordinator's side).
 Every job must be done once; the script prints the coordinator's resident memory idle and
 with every session connected (MiB per session beyond its own), its CPU per result, and the
-lease round trip (p50 / p99) as the sessions saw it.
+lease round trip (p50 / p99) as the sessions saw it — first for a few sessions making the
+same requests (``--baseline``), so the CPU per result of many sessions has its comparison.
 
-    python bench/sessions.py [--sessions 100] [--procs 4] [--jobs 2000]
+    python bench/sessions.py [--sessions 100] [--procs 4] [--jobs 2000] [--baseline 4]
 """
 
 from __future__ import annotations
@@ -75,57 +76,71 @@ def clients(endpoint: str, first: int, count: int, until: float, out: multiproce
         session.close()
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--sessions", type=int, default=100)
-    parser.add_argument("--procs", type=int, default=4)
-    parser.add_argument("--jobs", type=int, default=2000)
-    parser.add_argument("--seconds", type=float, default=40.0)
-    args = parser.parse_args()
+def run(sessions: int, procs: int, jobs: int, seconds: float) -> float:
+    """One run: prints its figures, returns the coordinator's CPU seconds per result."""
     with tempfile.TemporaryDirectory() as tmp:
         cluster = LocalCluster(Path(tmp) / "sweeps.db", log_dir=tmp, verbosity=("-q",))
         try:
             cluster.start_coordinator()
             pid = cluster.coordinator.pid
             idle = rss_kib(pid)
-            values = [round(0.1 + 0.9 * k / (args.jobs - 1), 9) for k in range(args.jobs)]
+            values = [round(0.1 + 0.9 * k / (jobs - 1), 9) for k in range(jobs)]
             config = tiny_grid(training={"q_steps": 100, "w_steps": 100, "test_steps": 100},
                                grid={"rewards.r1": values})
             ctx = multiprocessing.get_context("spawn")
             out = ctx.Queue()
-            until = time.time() + args.seconds
-            per = args.sessions // args.procs
-            procs = [ctx.Process(target=clients, args=(cluster.endpoint, k * per, per, until, out))
-                     for k in range(args.procs)]
-            for proc in procs:
+            until = time.time() + seconds
+            per = sessions // procs
+            workers = [ctx.Process(target=clients, args=(cluster.endpoint, k * per, per, until, out))
+                       for k in range(procs)]
+            for proc in workers:
                 proc.start()
-            wait_for(lambda: len(cluster.service.status(None)["workers"]) == per * args.procs, 120, 0.5,
+            wait_for(lambda: len(cluster.service.status(None)["workers"]) == per * procs, 120, 0.5,
                      "every session's token")
             connected = rss_kib(pid)
             cpu_before = cpu_seconds(pid)
             sweep = cluster.submit(config)
-            status = cluster.wait_done(sweep, args.seconds + 60)
+            status = cluster.wait_done(sweep, seconds + 60)
             cpu = cpu_seconds(pid) - cpu_before
             after = rss_kib(pid)
             trips = []
-            for _ in procs:
-                round_trips, _done = out.get(timeout=args.seconds + 60)
+            for _ in workers:
+                round_trips, _done = out.get(timeout=seconds + 60)
                 trips += round_trips
-            for proc in procs:
+            for proc in workers:
                 proc.join(30)
-            n = per * args.procs
+            n = per * procs
             counts = status["counts"]
-            print(f"sessions: {n} worker sessions in {args.procs} processes, {args.jobs} jobs: done "
+            print(f"sessions: {n} worker sessions in {procs} processes, {jobs} jobs: done "
                   f"{counts['done']}, failed {counts['failed']}, ignored {cluster.service.status(None)['counters']}")
             print(f"sessions: coordinator RSS idle {idle / 1024:.0f} MiB, {n} sessions connected "
                   f"{connected / 1024:.0f} MiB ({(connected - idle) / 1024 / n:.2f} MiB a session), after the "
                   f"sweep {after / 1024:.0f} MiB ({(after - idle) / 1024 / n:.2f} MiB a session)")
             trips.sort()
+            per_result = cpu / max(1, counts["done"])
             print(f"sessions: lease round trip p50 {1000 * statistics.median(trips):.1f} ms, p99 "
                   f"{1000 * trips[int(0.99 * (len(trips) - 1))]:.1f} ms over {len(trips)} requests; "
-                  f"coordinator CPU {1e6 * cpu / max(1, counts['done']):.0f} us per result")
+                  f"coordinator CPU {1e6 * per_result:.0f} us per result")
+            return per_result
         finally:
             cluster.close()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--sessions", type=int, default=100)
+    parser.add_argument("--procs", type=int, default=4)
+    parser.add_argument("--jobs", type=int, default=2000)
+    parser.add_argument("--seconds", type=float, default=40.0)
+    parser.add_argument("--baseline", type=int, default=4, metavar="N",
+                        help="first the same run with N sessions (in two processes), to compare the "
+                        "coordinator's CPU per result (0: no baseline)")
+    args = parser.parse_args()
+    baseline = run(args.baseline, 2, args.jobs, args.seconds) if args.baseline else None
+    many = run(args.sessions, args.procs, args.jobs, args.seconds)
+    if baseline:
+        print(f"sessions: coordinator CPU per result with {args.sessions} sessions / with {args.baseline}, "
+              f"the same requests each: {many / baseline:.2f}")
 
 
 if __name__ == "__main__":

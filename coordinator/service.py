@@ -323,10 +323,11 @@ class Coordinator:
         if request.worker not in self.workers:  # no token (yet): nothing to lease, ask again soon
             return p.LeaseReply((), self.lease_seconds, UNSEEN_RETRY)
         now = self.clock()
-        # A fair share of the queue: a worker may ask for seconds of work at a time (few messages
-        # for long jobs), but as the queue runs short each lease shrinks, down to one job, so
-        # the last jobs spread over the workers rather than wait in one worker's hand.
-        share = max(1, min(request.max, self.queued // (2 * len(self.workers))))
+        # A fair share of the queue (queued / workers, rounded up): a worker may ask for seconds of
+        # work at a time (few messages for long jobs), but as the queue runs short each lease
+        # shrinks, down to one job, so the last jobs spread over the workers rather than wait in
+        # one worker's hand.
+        share = max(1, min(request.max, -(-self.queued // len(self.workers))))
         leases = self.store.lease(request.worker, share, self.lease_seconds, now)
         self.queued -= len(leases)
         retry_after = 0.0

@@ -220,9 +220,12 @@ def test_forged_results_are_refused_and_counted(cluster, sweep):
 
 
 def check_forged_results(cluster: Cluster) -> None:
-    ok, reply = ask(cluster, p.KEY_LEASE, message(worker="forger-a", max=3))
-    assert ok and len(reply["leases"]) == 3, reply
-    (l1, j1), (l2, j2), (l3, j3) = ((lease["lease"], lease["job_id"]) for lease in reply["leases"])
+    leases = []
+    while len(leases) < 3:  # a lease is at most a fair share of the queue: it may take more than one
+        ok, reply = ask(cluster, p.KEY_LEASE, message(worker="forger-a", max=3 - len(leases)))
+        assert ok and reply["leases"], reply
+        leases += reply["leases"]
+    (l1, j1), (l2, j2), (l3, j3) = ((lease["lease"], lease["job_id"]) for lease in leases)
 
     def send(worker: str, *outcomes: dict[str, Any]) -> list[dict[str, Any]]:
         ok, reply = ask(cluster, p.KEY_RESULT, message(worker=worker, outcomes=list(outcomes)))

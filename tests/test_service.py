@@ -16,6 +16,7 @@ from tests.service_helpers import ROOT, Cluster, tiny_grid, wsweep
 from wcore import codec
 from wcore.job import Job, Result
 from wcore.train import run_job
+from wire import protocol as p
 from wsweep.cluster import wait_for
 
 pytestmark = pytest.mark.cluster
@@ -209,6 +210,25 @@ def stored_done(db: Path) -> int:
             return sum(store.counts(sweep["id"])["done"] for sweep in store.sweeps())
     except StoreError:
         return 0
+
+
+def test_a_lease_is_at_most_a_fair_share_of_the_queue(cluster):
+    """A worker may ask for much at a time, but each lease holds at most the queue's jobs over the
+    live workers (rounded up, at least one): as the queue runs out, leases shrink to one job."""
+    cluster.start_coordinator()
+    tokens = [cluster.session.liveliness().declare_token(p.worker_key(w)) for w in ("fair-a", "fair-b")]
+    try:
+        wait_for(lambda: {"fair-a", "fair-b"} <= set(cluster.service.status(None)["workers"]), 10,
+                 what="the workers' tokens")
+        cluster.submit(tiny_grid(replicates=5))  # 20 jobs
+        sizes = []
+        for worker in ("fair-a", "fair-b") * 3:
+            answer = p.ask(cluster.session, p.KEY_LEASE, p.LeaseRequest(worker, p.MAX_BATCH).encode(), 10)
+            sizes.append(len(p.LeaseReply.decode(answer.ok).grants))
+        assert sizes == [10, 5, 3, 1, 1, 0]
+    finally:
+        for token in tokens:
+            token.undeclare()
 
 
 def test_a_worker_told_a_longer_batch_leases_and_reports_in_fewer_messages(cluster):

@@ -47,8 +47,8 @@ log = logging.getLogger("wsweep.worker")
 #: By default a worker asks for about this many seconds of work at a time, and its outcomes
 #: travel in batches too, none waiting longer than half of it to be sent (sooner when it has
 #: nothing left to run): the coordinator's cost per result is mostly per message.  No hoarding
-#: at the end of a sweep: the coordinator grants each worker a fair share of what is queued,
-#: so leases shrink to one job as the queue runs out.
+#: at the end of a sweep: the coordinator grants each worker at most its share of what is
+#: queued, so leases shrink to one job as the queue runs out.
 BATCH_SECONDS = 1.0
 #: How long a query to the coordinator may take before it counts as unanswered.
 QUERY_TIMEOUT = 10.0
