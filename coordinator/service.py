@@ -294,7 +294,7 @@ class Coordinator:
     def _config(self, sweep: Any) -> SweepConfig:
         """A running sweep's parsed config, parsed once (a config that no longer validates raises)."""
         if sweep["id"] not in self.configs:
-            self.configs[sweep["id"]] = parse_sweep(json.loads(sweep["config"]))
+            self.configs[sweep["id"]] = parse_sweep(json.loads(self.store.sweep(sweep["id"])["config"]))
         return self.configs[sweep["id"]]
 
     def _wake(self) -> None:

@@ -558,9 +558,14 @@ class Store:
         self.db.execute("UPDATE sweeps SET materialized = ? WHERE id = ?", (points, sweep_id))
 
     def queued_jobs(self, limit: int) -> int:
-        """Jobs waiting in the queue, all sweeps together, counted up to ``limit``."""
-        return self.db.execute("SELECT COUNT(*) FROM (SELECT 1 FROM jobs WHERE state = ? LIMIT ?)",
-                               (JobState.QUEUED, limit)).fetchone()[0]
+        """Jobs waiting in the queue, all sweeps together, counted up to ``limit``.
+
+        Whether the ``limit``-th exists is asked first (an index walk, half the cost of counting
+        through a limited subquery); only a shorter queue is counted."""
+        if self.db.execute("SELECT 1 FROM jobs WHERE state = ? LIMIT 1 OFFSET ?",
+                           (JobState.QUEUED, limit - 1)).fetchone():
+            return limit
+        return self.db.execute("SELECT COUNT(*) FROM jobs WHERE state = ?", (JobState.QUEUED,)).fetchone()[0]
 
     def insert_jobs(self, sweep_id: int, jobs: Iterable[NewJob], max_attempts: int, now: float) -> None:
         """Inside a transaction: queue new jobs."""
@@ -585,7 +590,10 @@ class Store:
         return self.db.execute("SELECT * FROM sweeps ORDER BY id").fetchall()
 
     def running_sweeps(self) -> list[sqlite3.Row]:
-        return self.db.execute("SELECT * FROM sweeps WHERE state = ? ORDER BY id", (SweepState.RUNNING,)).fetchall()
+        """The running sweeps, without their config and source texts (read after each result message:
+        a grid's axes may run to megabytes; :meth:`sweep` has them)."""
+        return self.db.execute("SELECT id, name, kind, state, total, materialized, created, code_version"
+                               " FROM sweeps WHERE state = ? ORDER BY id", (SweepState.RUNNING,)).fetchall()
 
     def counts(self, sweep_id: int) -> dict[str, int]:
         """Jobs of a sweep by state, every state present."""
