@@ -87,6 +87,16 @@ def with_cluster(workers: int, fn, **kw):
             cluster.close()
 
 
+def messages(db: str, sweep_id: int) -> tuple[int, int]:
+    """(lease replies that granted jobs, result messages that stored results) of a sweep: leases
+    granted together share their start time, results stored together their time."""
+    with Store(db, readonly=True) as store:
+        rows = [row for row in store.jobs_with_results(sweep_id) if row["body"] is not None]
+        jobs = {row["id"] for row in rows}
+        leases = {a["started"] for a in store.attempts() if a["job_id"] in jobs}
+    return len(leases), len({row["stored"] for row in rows})
+
+
 def efficiency(workers: int) -> None:
     def run(cluster: LocalCluster) -> None:
         cpu_before = cpu_seconds(cluster.coordinator.pid)
@@ -99,6 +109,9 @@ def efficiency(workers: int) -> None:
               f"sum of job times {job_seconds:.2f} s, (sum)/{workers} = {ideal:.2f} s -> "
               f"wall is {100 * (wall / ideal - 1):+.1f}% of ideal (parallel efficiency {100 * ideal / wall:.1f}%); "
               f"coordinator CPU {cpu:.2f} s = {1e3 * cpu / n:.2f} ms per result stored")
+        leases, results = messages(cluster.db, sweep_id)
+        print(f"efficiency: {leases} leases ({n / leases:.1f} jobs each), {results} result messages "
+              f"({n / results:.1f} results each)")
 
     with_cluster(workers, run)
 
