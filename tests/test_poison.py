@@ -9,6 +9,7 @@ import time
 
 import pytest
 import zenoh
+import zstandard
 
 from coordinator.store import Store
 from tests.service_helpers import Cluster, start_raising_worker, tiny_grid, wsweep
@@ -111,6 +112,44 @@ def test_a_late_result_is_kept_when_no_one_else_holds_the_job(tmp_path):
         answer = p.ask(c.session, p.KEY_RESULT, p.ResultRequest("blip", (outcome,)).encode(), 10)
         assert p.ResultReply.decode(answer.ok).acks == (p.AckItem(grant.job_id, p.Ack.STORED),)
         assert c.sweep_status(sweep)["counts"]["done"] == 1
+        assert_exact(c.db, sweep)
+        token.undeclare()
+    finally:
+        c.close()
+
+
+def test_a_result_whose_tables_would_inflate_past_their_size_is_refused_unread(tmp_path):
+    """A frame's arrays that declare more bytes than the job's tables (a decompression bomb), or
+    that carry bytes after the frame, are refused for that outcome alone, counted, and the job's
+    attempt fails with the reason; the honest result sent next for the retry is stored."""
+    c = Cluster(tmp_path)
+    try:
+        c.start_coordinator()
+        sweep = c.submit(tiny_grid(grid={"rewards.r1": [0.3]}, retries=5))
+        token = c.session.liveliness().declare_token(p.worker_key("bomber"))
+        wait_for(lambda: "bomber" in c.service.status(None)["workers"], 10, what="the token")
+
+        def lease() -> tuple[p.Grant, ...]:
+            answer = p.ask(c.session, p.KEY_LEASE, p.LeaseRequest("bomber", 1).encode(), 10)
+            return p.LeaseReply.decode(answer.ok).grants
+
+        (grant,) = lease()
+        result = codec.to_wire(run_job(Job.from_dict(grant.job)))
+        bomb = {**result, "arrays": zstandard.ZstdCompressor(level=1).compress(bytes(50_000_000))}
+        padded = {**result, "arrays": result["arrays"] + b"\0" * 10}
+        frame = p.ResultRequest("bomber", (p.Outcome(grant.lease, grant.job_id, result=bomb),
+                                           p.Outcome(grant.lease, grant.job_id, result=padded))).encode()
+        assert len(frame) < 10_000  # 50 MB of zeros in a few KB
+        acks = p.ResultReply.decode(p.ask(c.session, p.KEY_RESULT, frame, 10).ok).acks
+        assert [a.status for a in acks] == [p.Ack.REJECTED, p.Ack.REJECTED]
+        assert acks[0].error.startswith("result.outcomes[0].result.arrays: must be a Zstandard frame of")
+        assert "declares 50000000" in acks[0].error
+        assert acks[1].error.startswith("result.outcomes[1].result.arrays") and "unused data" in acks[1].error
+        assert c.service.status(None)["counters"]["rejected_outcomes"] == 2
+        (retry,) = wait_for(lease, 30, 0.2, "the job to be leased again, after its retry's backoff")
+        outcome = p.Outcome(retry.lease, retry.job_id, result=result)
+        answer = p.ask(c.session, p.KEY_RESULT, p.ResultRequest("bomber", (outcome,)).encode(), 10)
+        assert p.ResultReply.decode(answer.ok).acks == (p.AckItem(grant.job_id, p.Ack.STORED),)
         assert_exact(c.db, sweep)
         token.undeclare()
     finally:

@@ -147,6 +147,10 @@ def malformed(key: str) -> list[tuple[bytes, str]]:
             (message(worker="w", outcomes={}), "result.outcomes"),
             (message(worker="w", outcomes=[{"lease": "x", "job_id": 1, "error": "e"}] * (p.MAX_BATCH + 1)),
              "result.outcomes"),
+            # frames: the JSON, a newline, the results' arrays bytes, which the counts must take up exactly
+            (message(worker="w", outcomes=[{"lease": "x", "job_id": 1, "result": {"arrays": 5}}]) + b"\nabc",
+             "result.outcomes[0].result.arrays: 5 bytes, but the frame has 3 bytes left"),
+            (message(worker="w", outcomes=[]) + b"\nabc", "the frame has 3 bytes after its results' arrays"),
         ],
         p.KEY_SUBMIT: [
             (message(), "submit.config"), (message(config=5), "submit.config"), (message(config=""), "submit.config"),
