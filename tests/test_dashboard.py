@@ -54,10 +54,12 @@ GRID = {
     "rewards": {"r1": 0, "r2": 0, "r3": 0, "r4": 0, "r5": 0, "r6": 0},
     "grid": {"rewards.r1": [0.1, 0.4, 0.7, 0.9], "rewards.r3": [0.1, 0.5, 0.9], "rewards.r5": [0.2, 0.8]},
 }
-#: A sweep long enough (on one worker, several seconds) to watch its progress bar move.
+#: A sweep long enough (on one worker, several seconds: status events come once a second, and a
+#: worker reports its results every half second) to watch its progress bar move.
 LONG = {**GRID, "name": "dash-long", "replicates": 1,
         "training": {"q_steps": 500000, "w_steps": 500000, "test_steps": 1000},
-        "grid": {"rewards.r1": [0.1, 0.3, 0.5, 0.7, 0.9], "rewards.r3": [0.1, 0.4, 0.6, 0.9], "rewards.r5": [0.2, 0.8]}}
+        "grid": {"rewards.r1": [0.1, 0.3, 0.5, 0.7, 0.9], "rewards.r3": [0.1, 0.4, 0.6, 0.9],
+                 "rewards.r5": [0.2, 0.5, 0.8]}}
 GA = {
     "name": "dash-ga",
     "kind": "ga",
@@ -71,7 +73,7 @@ STUDY = {**{key: value for key, value in GA.items() if key != "ga"}, "name": "da
          "optuna": {"genes": {"r1": [0, 2], "r3": [0, 2]}, "sampler": "tpe", "budget": 12, "batch": 4, "seed": 1}}
 N_POINTS = 4 * 3 * 2
 FAILING = {"rewards.r1": 0.9, "rewards.r3": 0.9, "rewards.r5": 0.2}
-N_LONG = 5 * 4 * 2
+N_LONG = 5 * 4 * 3
 
 
 @pytest.fixture(scope="module")
