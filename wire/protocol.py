@@ -369,12 +369,10 @@ class ResultRequest(Message):
                 "outcomes": [o.fields() if isinstance(o, Outcome) else o for o in self.outcomes]}
 
     def encode(self) -> bytes:
-        fields, packed = self.fields(), []
-        for k, outcome in enumerate(fields["outcomes"]):
-            result = outcome.get("result") if isinstance(outcome, dict) else None
-            if isinstance(result, dict) and isinstance(result.get("arrays"), bytes):
-                packed.append(result["arrays"])
-                fields["outcomes"][k] = {**outcome, "result": {**result, "arrays": len(result["arrays"])}}
+        fields = self.fields()
+        parts = [framed(outcome) for outcome in fields["outcomes"]]
+        fields["outcomes"] = [head for head, _ in parts]
+        packed = [data for _, data in parts if data is not None]
         return b"".join((encode(fields), b"\n", *packed)) if packed else encode(fields)
 
     @classmethod
@@ -391,6 +389,15 @@ class ResultRequest(Message):
     @classmethod
     def parse(cls, m: dict[str, Any]) -> ResultRequest:
         return cls(get_str(m, "worker", cls.WHAT), tuple(get_list(m, "outcomes", cls.WHAT)))
+
+
+def framed(outcome: Any) -> tuple[Any, bytes | None]:
+    """An outcome's fields as a frame's JSON carries them — its result's ``arrays`` bytes replaced by
+    their count — and those bytes (None if it has none: an error, or a result in the all-JSON form)."""
+    result = outcome.get("result") if isinstance(outcome, dict) else None
+    if isinstance(result, dict) and isinstance(result.get("arrays"), bytes):
+        return {**outcome, "result": {**result, "arrays": len(result["arrays"])}}, result["arrays"]
+    return outcome, None
 
 
 def _unpack_arrays(outcomes: tuple[Any, ...], packed: memoryview, what: str) -> None:

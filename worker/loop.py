@@ -80,12 +80,9 @@ REFUSED = object()
 def _sized(outcome: p.Outcome) -> tuple[p.Outcome, int]:
     """An outcome with its encoded size; a result that no message may carry (too large, or holding
     a number JSON cannot, such as a fitness overflowed to -inf) becomes an error saying why."""
-    fields, packed = outcome.fields(), b""
-    if outcome.result is not None:  # its arrays travel as bytes after the message's JSON
-        packed = outcome.result["arrays"]
-        fields["result"] = {**outcome.result, "arrays": len(packed)}
+    head, packed = p.framed(outcome.fields())  # its arrays travel as bytes after the message's JSON
     try:
-        size = len(json.dumps(fields, separators=(",", ":"), allow_nan=False)) + len(packed)
+        size = len(json.dumps(head, separators=(",", ":"), allow_nan=False)) + len(packed or b"")
     except ValueError:
         bad = ", ".join(f"{name} = {outcome.result[name]}" for name in ("F", "P", "fitness", "seconds",
                                                                          "steps_per_second")
