@@ -89,7 +89,7 @@ class Coordinator:
         self.workers: set[str] = set()
         self.stored: dict[str, collections.deque[tuple[float, int]]] = {}  # worker -> (when, results stored)
         self.configs: dict[int, SweepConfig] = {}
-        self.shape_jobs: dict[tuple[int, str], tuple[Job, str | None]] = {}  # per sweep and method: see _job_of
+        self.shape_jobs: dict[tuple[int, str], tuple[Job, str | None]] = {}  # see _job_of
         self.queued = 0  # jobs waiting, as last counted, less those leased since: see _on_lease
         self.lock: CoordinatorLock | None = None
         self._grace_until: float | None = None  # until then, leases of workers not seen yet are kept
@@ -352,7 +352,7 @@ class Coordinator:
             raise p.NotNowError(f"result: worker {request.worker!r:.80} has no liveliness token (yet); send again")
         parsed = [_parse_outcome(raw, k) for k, raw in enumerate(request.outcomes)]
         results = [o.job_id for o, reason in parsed if not reason and o.result is not None]
-        keys = self.store.jobs_sweep_and_method(results)
+        keys = self.store.jobs_check_keys(results)
         checked = [(o, reason) if reason or o.result is None else self._check_result(o, k, keys.get(o.job_id))
                    for k, (o, reason) in enumerate(parsed)]
         acks = iter(self.store.record_outcomes(request.worker, [o for o, reason in checked if not reason],
@@ -403,13 +403,14 @@ class Coordinator:
         return outcome, reason
 
     def _job_of(self, job_id: int, key: tuple[int, str] | None) -> tuple[Job | None, str | None]:
-        """A job of the sweep and method ``key`` of job ``job_id`` — what its result must fit — and
-        the sweep's code version; (None, None) if there is no such job (``key`` None).
+        """A job like job ``job_id`` in all a result must fit — its sweep's agents, its method and
+        the parameters scoring its test (``key``, :meth:`Store.jobs_check_keys`) — and the sweep's
+        code version; (None, None) if there is no such job (``key`` None).
 
         The jobs of a sweep differ in rewards, world, training or seed, never in
-        their agents' senses, so one parsed job per sweep and action-selection
-        method (which sets the result's own tables and whether a state may be a
-        compromise) serves every result.
+        their agents' senses, so one parsed job per sweep, method (which sets the
+        result's own tables and whether a state may be a compromise) and scoring
+        serves every result.
         """
         if key is None:
             return None, None

@@ -841,11 +841,14 @@ class Store:
             (sweep_id,),
         ).fetchall()
 
-    def jobs_sweep_and_method(self, job_ids: list[int]) -> dict[int, tuple[int, str]]:
-        """The sweep and the action-selection method of each of these jobs that exists (a batch: at most
-        ``MAX_BATCH`` ids, far below SQLite's limit on parameters)."""
+    def jobs_check_keys(self, job_ids: list[int]) -> dict[int, tuple[int, str]]:
+        """What a result of each of these jobs that exists must fit, beyond its agents: the job's sweep,
+        and the JSON text of its action-selection method and of what scores its test (``world.run_steps``,
+        ``training.test_steps``, ``training.test_runs``, ``fitness.c_f``, ``fitness.c_p``: a grid may vary
+        them).  A batch: at most ``MAX_BATCH`` ids, far below SQLite's limit on parameters."""
         return {row[0]: (row[1], row[2]) for row in self.db.execute(
-            "SELECT id, sweep_id, json_extract(spec, '$.training.method') FROM jobs"
+            "SELECT id, sweep_id, json_extract(spec, '$.training.method', '$.world.run_steps', '$.training.test_steps',"
+            " '$.training.test_runs', '$.fitness.c_f', '$.fitness.c_p') FROM jobs"
             f" WHERE id IN ({','.join('?' * len(job_ids))})", job_ids)}
 
     def job_spec(self, job_id: int) -> dict[str, Any]:

@@ -57,6 +57,16 @@ def test_grid_sweep_with_two_workers_gives_the_results_of_train(cluster, tmp_pat
     assert Result.from_dict(json.loads(train.stdout)).science() == result.science()
 
 
+def test_a_grid_over_how_the_test_is_scored_stores_every_result(cluster):
+    # Results are checked against their own job's test length and fitness weights, not a sweep-wide job's.
+    cluster.start_coordinator()
+    cluster.start_worker()
+    sweep_id = cluster.submit(tiny_grid(grid={"training.test_steps": [500, 1000], "fitness.c_f": [1.0, 2.5]}))
+    status = cluster.wait_done(sweep_id)
+    assert status["counts"]["done"] == 4 and status["counts"]["failed"] == 0
+    assert_one_exact_result_per_job(cluster.db, sweep_id, 4)
+
+
 def test_results_over_zenoh_equal_results_from_the_file(cluster):
     cluster.start_coordinator()
     cluster.start_worker()
