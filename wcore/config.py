@@ -51,6 +51,10 @@ MAX_YAML_VALUES = 1_000_000
 #: Deepest nesting of lists and mappings accepted.
 MAX_YAML_DEPTH = 64
 
+#: libyaml's safe loader where PyYAML was built with it (PyPI's wheels are): a tenth of the
+#: pure-Python loader's time, which on a grid of 12 000 values is 0.4 s of the coordinator's.
+_SafeLoader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
 
 def load_yaml(text: str, source: str = "config") -> Any:
     """Parse YAML safely; every problem becomes a JobError naming the source.
@@ -69,9 +73,9 @@ def load_yaml(text: str, source: str = "config") -> Any:
         raise JobError(source, f"is {len(text)} characters long; at most {MAX_CONFIG_TEXT}")
     _check_flow_depth(text, source)
     try:
-        loader = yaml.SafeLoader(text)  # checks the characters: a NUL raises here
-    except yaml.YAMLError as exc:
-        raise JobError(source, f"is not valid YAML: {exc}") from None
+        loader = _SafeLoader(text)
+    except UnicodeEncodeError as exc:  # libyaml reads UTF-8: a lone surrogate cannot be
+        raise JobError(source, f"is not valid YAML: a character that is not text at position {exc.start}") from None
     try:
         node = loader.get_single_node()
         if node is None:
