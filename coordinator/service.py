@@ -351,10 +351,9 @@ class Coordinator:
         if request.worker not in self.workers:
             raise p.NotNowError(f"result: worker {request.worker!r:.80} has no liveliness token (yet); send again")
         parsed = [_parse_outcome(raw, k) for k, raw in enumerate(request.outcomes)]
-        results = [o.job_id for o, reason in parsed if not reason and o.result is not None]
-        keys = self.store.jobs_check_keys(results)
-        checked = [(o, reason) if reason or o.result is None else self._check_result(o, k, keys.get(o.job_id))
-                   for k, (o, reason) in enumerate(parsed)]
+        refused = self._check_results({k: o for k, (o, reason) in enumerate(parsed)
+                                       if not reason and o.result is not None})
+        checked = [(o, refused.get(k, reason)) for k, (o, reason) in enumerate(parsed)]
         acks = iter(self.store.record_outcomes(request.worker, [o for o, reason in checked if not reason],
                                                self.clock()))
         # A refused outcome that names its lease fails that attempt with the reason, if the lease is the
@@ -381,26 +380,28 @@ class Coordinator:
         while stored and stored[0][0] < now - 60:
             stored.popleft()
 
-    def _check_result(self, outcome: p.Outcome, k: int, key: tuple[int, str] | None) -> tuple[p.Outcome, str]:
-        """``(outcome, "")`` for a result fit to store, ``(outcome, reason)`` for one refused.
+    def _check_results(self, results: dict[int, p.Outcome]) -> dict[int, str]:
+        """Why results of a message (by their place in it) are refused; the others are fit to store.
 
         A result must be a well-formed :class:`~wcore.job.Result` in its compact
-        form (finite numbers throughout) whose tables fit the stored job it claims
-        to be for (``key``: its sweep and method), computed by the code version its
-        sweep was submitted under.  An outcome for no such job is left to the
-        store, which rejects it as an unknown lease.
+        form (finite numbers throughout) whose tables and scores fit the stored job
+        it claims to be for, computed by the code version its sweep was submitted
+        under (:func:`wcore.codec.check_results`: all of a message's results at once).
+        An outcome for no such job is left to the store, which rejects it as an
+        unknown lease.
         """
-        try:
-            job, version = self._job_of(outcome.job_id, key)
-            codec.check_wire(outcome.result, job)
-            if version is not None and outcome.result["code_version"] != version:
-                raise JobError("result.code_version", f"computed by wsweep {outcome.result['code_version']!r:.40}"
-                               f", but its sweep runs wsweep {version}: a mixed cluster is refused")
-            return outcome, ""
-        except JobError as exc:
-            reason = f"result.outcomes[{k}].{exc}"
-        log.warning("rejected outcome: %.500s", reason)
-        return outcome, reason
+        keys = self.store.jobs_check_keys([o.job_id for o in results.values()])
+        jobs = [self._job_of(o.job_id, keys.get(o.job_id)) for o in results.values()]
+        errors = codec.check_results([(o.result, job) for o, (job, _) in zip(results.values(), jobs, strict=True)])
+        refused = {}
+        for (k, outcome), (_, version), error in zip(results.items(), jobs, errors, strict=True):
+            if error is None and version is not None and outcome.result["code_version"] != version:
+                error = JobError("result.code_version", f"computed by wsweep {outcome.result['code_version']!r:.40}"
+                                 f", but its sweep runs wsweep {version}: a mixed cluster is refused")
+            if error is not None:
+                refused[k] = f"result.outcomes[{k}].{error}"
+                log.warning("rejected outcome: %.500s", refused[k])
+        return refused
 
     def _job_of(self, job_id: int, key: tuple[int, str] | None) -> tuple[Job | None, str | None]:
         """A job like job ``job_id`` in all a result must fit — its sweep's agents, its method and

@@ -1,6 +1,7 @@
 """The compact form of a result (wire and store) and the frames it travels in: exact round trip, and clear errors."""
 
 import base64
+import itertools
 import json
 import zlib
 
@@ -71,9 +72,8 @@ def nan_at(result, k: int) -> bytes:
     return bytes(values)
 
 
-@pytest.mark.parametrize(
-    ("change", "field"),
-    [
+#: Compact results spoiled one way each, and the field each error must name.
+MALFORMED = [
         (lambda d, r: d.pop("arrays"), "result.arrays"),
         (lambda d, r: d.update(extra=1), "result.extra"),
         (lambda d, r: d.update(F="7"), "result.F"),
@@ -98,14 +98,44 @@ def nan_at(result, k: int) -> bytes:
         (lambda d, r: d.update(own=["nope"]), "result.own"),
         (lambda d, r: d.update(own=["Q_switch"]), "result.arrays"),  # its table is not there
         (lambda d, r: d.update(ownership=[]), "result.ownership"),
-    ],
-)
+]
+
+
+@pytest.mark.parametrize(("change", "field"), MALFORMED)
 def test_a_malformed_compact_result_is_rejected_naming_the_field(result, change, field):
     wire = codec.to_wire(result)
     change(wire, result)
     with pytest.raises(JobError) as err:
         codec.check_wire(wire)
     assert str(err.value).startswith(field)
+
+
+def test_a_batch_check_gives_each_result_the_verdict_it_gets_alone(result):
+    """check_results (a message's results at once) refuses exactly what check_wire refuses, with its words."""
+    job = job_from_config({"training": {"q_steps": 2000, "w_steps": 2000, "test_steps": 200}, "seed": 4})
+    spoilt = []
+    for change, _ in MALFORMED:
+        spoilt.append(codec.to_wire(result))
+        change(spoilt[-1], result)
+    wire = codec.to_wire(result)
+    share = wire["ownership"][0]
+    spoilt += [{**wire, "F": wire["F"] + 1.0}, {**wire, "fitness": 0.5},  # scores the counts contradict
+               {**wire, "ownership": [share + 1e-9, *wire["ownership"][1:]]}, {**wire, "compromise": 1.0}]
+    good = [codec.to_wire(result), {**codec.to_wire(result), "arrays": deflated(raw_arrays(result))}, old_form(result)]
+    batch = [w for pair in zip(spoilt, itertools.cycle(good)) for w in pair]
+    items = [(w, job) for w in batch] + [(w, None) for w in batch]
+    errors = codec.check_results(items)
+    for (data, against), error in zip(items, errors, strict=True):
+        try:
+            codec.check_wire(data, against)
+            alone = None
+        except JobError as exc:
+            alone = str(exc)
+        assert (error if error is None else str(error)) == alone
+    assert all(error is None for error in errors[1::2])  # every good result, between spoilt ones
+    assert all(error is not None for error in errors[:2 * len(MALFORMED):2])
+    assert [str(e).split(":")[0] for e in errors[2 * len(MALFORMED):len(batch):2]] == [
+        "result.F", "result.fitness", "result.ownership", "result.compromise"]
 
 
 @pytest.mark.parametrize(

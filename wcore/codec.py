@@ -39,7 +39,7 @@ import orjson
 import zstandard
 
 from wcore.job import ACTION_METHODS, COMPROMISE, METHOD_TABLES, TABLE_NAMES, Job, Result, table_shape
-from wcore.scoring import fitness, owner_counts, rates, shares_of
+from wcore.scoring import fitness, rates
 from wcore.validate import JobError, as_floats, as_list, as_mapping, check_int, check_name, check_number
 from wcore.world import N_ACTIONS, N_FULL_STATES
 
@@ -147,8 +147,60 @@ def check_wire(data: Any, job: Job | None = None) -> Tables:
     compromise; exactly its method's own tables, each of its shape) and the
     scores must be what its counts make.  Raises JobError naming the field.
     """
-    if isinstance(data, dict) and "arrays" not in data and "owners" in data:
+    if _is_old(data):
         return _check_old(data, job)
+    d, layout, ownership = _check_fields(data, job)
+    raw = _raw(d["arrays"], layout.size)
+    (error,) = _check_tables(layout, np.frombuffer(raw, np.uint8).reshape(1, -1), [(d, ownership, job)])
+    if error is not None:
+        raise error
+    return _tables(layout, raw)
+
+
+def _tables(layout: _Layout, raw: bytes) -> Tables:
+    n = len(layout.states)
+    floats = np.frombuffer(raw, "<f8", layout.n_floats, _HEAD)
+    pieces = [floats[lo:hi] for lo, hi in layout.spans]
+    return Tables(np.frombuffer(raw, "<i1", N_FULL_STATES), np.frombuffer(raw, "<i8", N_FULL_STATES, N_FULL_STATES),
+                  pieces[:n], [q.reshape(-1, N_ACTIONS) for q in pieces[n:2 * n]],
+                  {name: t.reshape(shape) for name, shape, t in zip(layout.own, layout.shapes, pieces[2 * n:],
+                                                                    strict=True)})
+
+
+def check_results(items: list[tuple[Any, Job | None]]) -> list[JobError | None]:
+    """:func:`check_wire` of many results, each against its job — the coordinator's check of a
+    result message: each result's fields in turn, then the tables of all the results of one
+    layout together, in a dozen vectorised operations whatever their number.  Returns, for each,
+    None if it is fit to store, else the JobError naming its first fault (as check_wire's)."""
+    errors: list[JobError | None] = [None] * len(items)
+    groups: dict[int, tuple[_Layout, list[int], list[bytes], list[_Meta]]] = {}  # by layout
+    for k, (data, job) in enumerate(items):
+        try:
+            if _is_old(data):
+                _check_old(data, job)
+                continue
+            d, layout, ownership = _check_fields(data, job)
+            raw = _raw(d["arrays"], layout.size)
+        except JobError as exc:
+            errors[k] = exc
+            continue
+        _, places, raws, metas = groups.setdefault(id(layout), (layout, [], [], []))
+        places.append(k)
+        raws.append(raw)
+        metas.append((d, ownership, job))
+    for layout, places, raws, metas in groups.values():
+        rows = np.frombuffer(b"".join(raws), np.uint8).reshape(len(raws), layout.size)
+        for k, error in zip(places, _check_tables(layout, rows, metas), strict=True):
+            errors[k] = error
+    return errors
+
+
+def _is_old(data: Any) -> bool:
+    return isinstance(data, dict) and "arrays" not in data and "owners" in data
+
+
+def _check_fields(data: Any, job: Job | None) -> tuple[dict[str, Any], _Layout, tuple[float, ...]]:
+    """A compact result's fields but its tables: (the result, its tables' layout, its ownership split)."""
     d = data if isinstance(data, dict) and data.keys() <= FIELDS and data.keys() >= REQUIRED else as_mapping(
         data, "result", FIELDS, required=REQUIRED)
     ownership = _check_scalars(d)
@@ -160,25 +212,61 @@ def check_wire(data: Any, job: Job | None = None) -> Tables:
         if own != expected.own:
             raise JobError("result.own", f"is {own!r:.80}; method {job.training.method} learns {expected.own}")
     layout = _layout(_states(states), _own(own))
-    n = len(states)
-    if len(ownership) != n:
-        raise JobError("result.ownership", f"has {len(ownership)} shares for a result of {n} agents")
-    arrays = d["arrays"]
-    raw = _unpack(arrays, layout.size) if isinstance(arrays, bytes) else _inflate(arrays, "result.arrays", layout.size)
-    owners = np.frombuffer(raw, "<i1", N_FULL_STATES)
-    visits = np.frombuffer(raw, "<i8", N_FULL_STATES, N_FULL_STATES)
-    floats = np.frombuffer(raw, "<f8", layout.n_floats, _HEAD)
-    counts = _check_counts(owners, visits, n, job)
-    if not np.isfinite(floats).all():
-        k = int(np.argmin(np.isfinite(floats)))
-        raise JobError(next(name for name, hi in layout.ends if k < hi), "must hold finite numbers only")
-    pieces = [floats[lo:hi] for lo, hi in layout.spans]
-    tables = Tables(owners, visits, pieces[:n], [q.reshape(-1, N_ACTIONS) for q in pieces[n:2 * n]],
-                    {name: t.reshape(shape) for name, shape, t in zip(layout.own, layout.shapes, pieces[2 * n:],
-                                                                      strict=True)})
-    if job is not None:
-        _check_scores(d, ownership, counts, job)
-    return tables
+    if len(ownership) != len(states):
+        raise JobError("result.ownership", f"has {len(ownership)} shares for a result of {len(states)} agents")
+    return d, layout, ownership
+
+
+def _raw(arrays: Any, size: int) -> bytes:
+    """``arrays`` as its ``size`` bytes: a Zstandard frame, or (the earlier form) deflated base64."""
+    return _unpack(arrays, size) if isinstance(arrays, bytes) else _inflate(arrays, "result.arrays", size)
+
+
+#: A result's fields, ownership split and job, beside its tables' bytes.
+_Meta = tuple[dict[str, Any], tuple[float, ...], Job | None]
+
+
+def _check_tables(layout: _Layout, rows: np.ndarray, metas: list[_Meta]) -> list[JobError | None]:
+    """The checks of results' tables, each result's raw bytes a row of ``rows`` (one layout), with
+    their fields, ownership splits and jobs (``metas``): owners naming one of the agents, -1 or (for
+    no job, or a method choosing actions) a compromise; visits that are counts; finite floats; and,
+    with a job, the scores (:func:`_check_scores`).  Each row's first fault, or None."""
+    n, m = len(layout.states), len(rows)
+    counts = np.bincount((rows[:, :N_FULL_STATES] + np.arange(0, 256 * m, 256)[:, None]).ravel(),
+                         minlength=256 * m).reshape(m, 256)  # each row's owner_counts
+    past = counts[:, n:256 + COMPROMISE].any(axis=1)  # agents past the last (-2 is a compromise, -1 unowned)
+    compromised = counts[:, 256 + COMPROMISE] > 0
+    negative = (rows[:, N_FULL_STATES:_HEAD].view("<i8") < 0).any(axis=1)
+    finite = np.isfinite(rows[:, _HEAD:].view("<f8"))
+    compromise, total = counts[:, 256 + COMPROMISE], counts[:, 256 + COMPROMISE] + counts[:, :n].sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):  # a row owning no state is refused before
+        split, share = 100.0 * counts[:, :n] / total[:, None], 100.0 * compromise / total
+    same_split = (np.array([ownership for _, ownership, _ in metas]) == split).all(axis=1)
+    errors: list[JobError | None] = []
+    for i, (d, ownership, job) in enumerate(metas):
+        try:
+            lowest = COMPROMISE if job is None or job.training.method in ACTION_METHODS else -1
+            if past[i] or (compromised[i] and lowest == -1):
+                raise JobError("result.owners", f"names an agent outside {lowest} .. {n - 1}")
+            if negative[i]:
+                raise JobError("result.visits", "holds a negative count")
+            if not finite[i].all():
+                k = int(np.argmin(finite[i]))
+                raise JobError(next(name for name, hi in layout.ends if k < hi), "must hold finite numbers only")
+            if job is not None:
+                _check_scores(d, job)
+                if counts[i, 255] == N_FULL_STATES:
+                    raise JobError("result.owners", "owns no state")
+                if not same_split[i]:
+                    raise JobError("result.ownership", f"is {list(ownership)!r:.80}, not the owner table's split "
+                                   f"{split[i].tolist()!r:.80}")
+                if d.get("compromise", 0.0) != share[i]:
+                    raise JobError("result.compromise", f"is {d.get('compromise', 0.0)!r:.40}, not the owner "
+                                   f"table's {share[i].item()!r}")
+            errors.append(None)
+        except JobError as exc:
+            errors.append(exc)
+    return errors
 
 
 @dataclass(frozen=True)
@@ -258,24 +346,12 @@ def _finite(values: list[float]) -> bool:
         return all(map(math.isfinite, values))
 
 
-def _check_counts(owners: np.ndarray, visits: np.ndarray, n: int, job: Job | None) -> np.ndarray:
-    """Owners name one of the ``n`` agents, -1 or (for a method choosing actions) a compromise;
-    visits are counts.  Returns the owners' :func:`~wcore.scoring.owner_counts`."""
-    lowest = COMPROMISE if job is None or job.training.method in ACTION_METHODS else -1
-    counts = owner_counts(owners)
-    if counts[n:256 + lowest].any():  # agents past the last, or values below the lowest
-        raise JobError("result.owners", f"names an agent outside {lowest} .. {n - 1}")
-    if visits.min() < 0:
-        raise JobError("result.visits", "holds a negative count")
-    return counts
-
-
-def _check_scores(d: dict[str, Any], ownership: tuple[float, ...], counts: np.ndarray, job: Job) -> None:
+def _check_scores(d: dict[str, Any], job: Job) -> None:
     """The scores must be what the counts make under the job (:mod:`wcore.scoring`), exactly:
-    F and P from the deliveries and encounters, the fitness from F and P with the job's weights,
-    the ownership split and the compromise share from the owner table (``counts``: its
-    :func:`~wcore.scoring.owner_counts`).  So a buggy or hostile worker cannot steer a GA or a
-    ranking with numbers its own tables contradict."""
+    F and P from the deliveries and encounters, the fitness from F and P with the job's weights
+    (the ownership split and the compromise share from the owner table are checked with the
+    tables).  So a buggy or hostile worker cannot steer a GA or a ranking with numbers its own
+    tables contradict."""
     F, P = rates(job, d["delivered"], d["encounters"])
     for name, value in (("F", F), ("P", P)):
         if d[name] != value:
@@ -284,20 +360,11 @@ def _check_scores(d: dict[str, Any], ownership: tuple[float, ...], counts: np.nd
     expected = fitness(job, F, P)
     if d["fitness"] != expected:
         raise JobError("result.fitness", f"is {d['fitness']!r:.40}, not c_f*F - c_p*P = {expected!r}")
-    if counts[255] == N_FULL_STATES:
-        raise JobError("result.owners", "owns no state")
-    split, compromise = shares_of(counts, len(job.agents))
-    if ownership != split:
-        raise JobError("result.ownership",
-                       f"is {list(ownership)!r:.80}, not the owner table's split {list(split)!r:.80}")
-    if d.get("compromise", 0.0) != compromise:
-        raise JobError("result.compromise",
-                       f"is {d.get('compromise', 0.0)!r:.40}, not the owner table's {compromise!r}")
 
 
 def _check_old(data: dict[str, Any], job: Job | None) -> Tables:
     """A result stored before ``arrays``: each table in a field of its own (owners and visits deflated,
-    W and Q not, the method's tables deflated)."""
+    W and Q not, the method's tables deflated), checked as the same bytes in the compact layout."""
     d = as_mapping(data, "result", OLD_FIELDS, required=OLD_FIELDS - OPTIONAL)
     ownership = _check_scalars(d)
     n = len(job.agents) if job is not None else len(ownership)
@@ -306,9 +373,8 @@ def _check_old(data: dict[str, Any], job: Job | None) -> Tables:
     for name in ("ownership", "W", "Q"):
         if len(as_list(f"result.{name}", d[name])) != n:
             raise JobError(f"result.{name}", f"has {len(d[name])} tables for a job of {n} agents")
-    owners = np.frombuffer(_inflate(d["owners"], "result.owners", N_FULL_STATES), "<i1")
-    visits = np.frombuffer(_inflate(d["visits"], "result.visits", 8 * N_FULL_STATES), "<i8")
-    counts = _check_counts(owners, visits, n, job)
+    head = [_inflate(d["owners"], "result.owners", N_FULL_STATES), _inflate(d["visits"], "result.visits",
+                                                                              8 * N_FULL_STATES)]
     W, Q = [], []
     for i in range(n):
         w, q = _plain(d["W"][i], f"result.W[{i}]"), _plain(d["Q"][i], f"result.Q[{i}]")
@@ -318,24 +384,19 @@ def _check_old(data: dict[str, Any], job: Job | None) -> Tables:
             raise JobError(f"result.W[{i}]", f"has {w.size} values; agent {name!r} has {states} states")
         if q.size != N_ACTIONS * states:
             raise JobError(f"result.Q[{i}]", f"must be {states} states x {N_ACTIONS} actions")
-        for path, table in ((f"result.W[{i}]", w), (f"result.Q[{i}]", q)):
-            if not np.isfinite(table).all():
-                raise JobError(path, "must hold finite numbers only")
         W.append(w)
-        Q.append(q.reshape(-1, N_ACTIONS))
+        Q.append(q)
     names = set(METHOD_TABLES.get(job.training.method, ())) if job is not None else None
     packed = as_mapping(d.get("tables", {}), "result.tables", names if names is not None else set(TABLE_NAMES),
                         required=names or set())
-    tables = {}
-    for name, text in packed.items():
-        rows, columns = table_shape(name, n)
-        table = np.frombuffer(_inflate(text, f"result.tables.{name}", 8 * rows * columns), "<f8")
-        if not np.isfinite(table).all():
-            raise JobError(f"result.tables.{name}", "must hold finite numbers only")
-        tables[name] = table.reshape(rows, columns)
-    if job is not None:
-        _check_scores(d, ownership, counts, job)
-    return Tables(owners, visits, W, Q, tables)
+    own = {name: _inflate(text, f"result.tables.{name}", 8 * math.prod(table_shape(name, n)))
+           for name, text in packed.items()}
+    layout = _layout(tuple(w.size for w in W), tuple(own))
+    raw = b"".join([*head, *(a.tobytes() for a in (*W, *Q)), *own.values()])
+    (error,) = _check_tables(layout, np.frombuffer(raw, np.uint8).reshape(1, -1), [(d, ownership, job)])
+    if error is not None:
+        raise error
+    return _tables(layout, raw)
 
 
 def decode64(text: Any, path: str) -> bytes:
