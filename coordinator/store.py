@@ -640,14 +640,15 @@ class Store:
             rows = [row for turn in itertools.zip_longest(*ready) for row in turn if row is not None][:n]
             # A lease id is 128 random bits in hex, as a UUID4's (made in a fifth of the time).
             leases = [Lease(os.urandom(16).hex(), row["id"], row["sweep_id"], row["spec"]) for row in rows]
+            leased, running, deadline = JobState.LEASED.value, AttemptState.RUNNING.value, now + lease_seconds
             db.executemany(
                 "UPDATE jobs SET state = ?, lease = ?, worker = ?, deadline = ?, attempts = attempts + 1,"
                 " updated = ? WHERE id = ?",
-                ((JobState.LEASED, lease.lease, worker, now + lease_seconds, now, lease.job_id) for lease in leases),
+                [(leased, lease.lease, worker, deadline, now, lease.job_id) for lease in leases],
             )
             db.executemany(
                 "INSERT INTO attempts (lease, job_id, worker, started, outcome) VALUES (?,?,?,?,?)",
-                ((lease.lease, lease.job_id, worker, now, AttemptState.RUNNING.value) for lease in leases),
+                [(lease.lease, lease.job_id, worker, now, running) for lease in leases],
             )
         return leases
 
@@ -727,18 +728,18 @@ class Store:
             found = self._attempts_of([o.lease for o in outcomes])
             settled: dict[int, Ack] = {}  # jobs this batch already stored a result or an error for
             for outcome in outcomes:
-                row = found.get(outcome.lease)
-                if row is None or row["job_id"] != outcome.job_id or row["worker"] != worker:
+                _, job_id, attempt_worker, attempt, state, current, sweep_id = found.get(outcome.lease, (None,) * 7)
+                if job_id != outcome.job_id or attempt_worker != worker:
                     ack = Ack.REJECTED
-                elif row["state"] == JobState.DONE or settled.get(outcome.job_id) is Ack.STORED:
+                elif state == JobState.DONE or settled.get(outcome.job_id) is Ack.STORED:
                     ack = Ack.DUPLICATE
-                elif outcome.job_id in settled or (row["current"] != outcome.lease and not (
-                        outcome.result is not None and row["current"] is None
-                        and row["state"] in (JobState.QUEUED, JobState.PAUSED, JobState.FAILED)
-                        and row["outcome"] == AttemptState.LAPSED)):
+                elif outcome.job_id in settled or (current != outcome.lease and not (
+                        outcome.result is not None and current is None
+                        and state in (JobState.QUEUED, JobState.PAUSED, JobState.FAILED)
+                        and attempt == AttemptState.LAPSED)):
                     ack = Ack.LATE  # an error; a result while another worker holds the job, or after a release
                 elif outcome.result is not None:  # under its lease, or late with no one else holding the job
-                    stored.append((outcome, row["sweep_id"]))
+                    stored.append((outcome, sweep_id))
                     ack = Ack.STORED
                 else:
                     self._fail_attempt(outcome.job_id, outcome.lease, AttemptState.ERROR, outcome.error, now)
@@ -753,21 +754,23 @@ class Store:
                   codec.dumps(o.result["ownership"]), *codec.to_stored(o.result), worker, now)
                  for o, sweep_id in stored],
             )
+            done, ok = JobState.DONE.value, AttemptState.STORED.value
             db.executemany("UPDATE jobs SET state = ?, lease = NULL, deadline = NULL, error = NULL, updated = ?"
-                           " WHERE id = ?", [(JobState.DONE, now, o.job_id) for o, _ in stored])
+                           " WHERE id = ?", [(done, now, o.job_id) for o, _ in stored])
             db.executemany("UPDATE attempts SET outcome = ?, error = NULL, ended = ? WHERE lease = ?",
-                           [(AttemptState.STORED, now, o.lease) for o, _ in stored])
+                           [(ok, now, o.lease) for o, _ in stored])
             for ack in (Ack.REJECTED, Ack.DUPLICATE, Ack.LATE):
                 if ack in acks:
                     self._count(f"{ack.value}_outcomes", acks.count(ack))
         return acks
 
-    def _attempts_of(self, leases: list[str]) -> dict[str, dict[str, Any]]:
-        """(Inside a transaction.) Each known lease's attempt with its job's state, current lease and sweep.
+    def _attempts_of(self, leases: list[str]) -> dict[str, sqlite3.Row]:
+        """(Inside a transaction.) Each known lease's attempt — ``lease, job_id, worker, outcome`` — with
+        its job's ``state``, current lease (``current``) and ``sweep_id``.
 
         One query: a batch holds at most ``MAX_BATCH`` leases, far below SQLite's limit on parameters.
         """
-        return {row["lease"]: dict(row) for row in self.db.execute(
+        return {row[0]: row for row in self.db.execute(
             "SELECT a.lease, a.job_id, a.worker, a.outcome, j.state, j.lease AS current, j.sweep_id"
             f" FROM attempts a JOIN jobs j ON j.id = a.job_id WHERE a.lease IN ({','.join('?' * len(leases))})",
             leases,

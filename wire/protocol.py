@@ -40,6 +40,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any, ClassVar, Self
 
+import orjson
 import zenoh
 
 PREFIX = "wsweep"
@@ -238,7 +239,7 @@ class Grant:
     job: Any
 
     def encode(self) -> str:
-        return (f'{{"lease":{json.dumps(self.lease)},"job_id":{self.job_id},"sweep_id":{self.sweep_id},'
+        return (f'{{"lease":{orjson.dumps(self.lease).decode()},"job_id":{self.job_id},"sweep_id":{self.sweep_id},'
                 f'"job":{self.job}}}')
 
     @classmethod
