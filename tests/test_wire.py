@@ -55,6 +55,23 @@ def test_results_stored_with_deflated_base64_arrays_read_back_exactly(result):
     assert codec.from_wire(codec.from_stored(body, arrays)) == result
 
 
+def test_results_stored_before_the_visits_were_byte_planed_read_back_exactly(result):
+    """Layout 1 (no ``layout`` field): the visits as plain little-endian int64."""
+    wire = codec.to_wire(result)
+    assert wire["layout"] == 2
+    raw = raw_arrays(result)
+    plain = np.frombuffer(raw, np.uint8, 16000, 2000).reshape(8, 2000).T.tobytes()
+    assert np.array_equal(np.frombuffer(plain, "<i8"), result.visits)
+    old = {k: v for k, v in wire.items() if k != "layout"} | {"arrays": zstd(raw[:2000] + plain + raw[18000:])}
+    body, arrays = codec.to_stored(old)
+    assert codec.from_wire(codec.from_stored(body, arrays)) == result
+    negative = {**old, "arrays": zstd(raw[:2000] + b"\1" * 15999 + b"\x80" + raw[18000:])}
+    with pytest.raises(JobError, match="result.visits"):
+        codec.check_wire(negative)
+    assert [str(e).split(":")[0] if e else None for e in codec.check_results([(old, None), (negative, None)])] == [
+        None, "result.visits"]
+
+
 def packed(result, owners=None, visits=None, floats=None) -> bytes:
     """The ``arrays`` field of ``result`` with some of its sections replaced by raw bytes."""
     raw = raw_arrays(result)
@@ -98,6 +115,9 @@ MALFORMED = [
         (lambda d, r: d.update(own=["nope"]), "result.own"),
         (lambda d, r: d.update(own=["Q_switch"]), "result.arrays"),  # its table is not there
         (lambda d, r: d.update(ownership=[]), "result.ownership"),
+        (lambda d, r: d.update(layout=3), "result.layout"),
+        (lambda d, r: d.update(layout=True), "result.layout"),
+        (lambda d, r: d.update(arrays=packed(r, visits=b"\1" * 14000 + b"\x80" * 2000)), "result.visits"),  # sign bits
 ]
 
 

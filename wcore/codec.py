@@ -4,13 +4,17 @@ The scalars of ``Result.to_dict()`` as they are, and every table in one field,
 ``arrays``: the Zstandard-compressed (level 1, the frame declaring its size)
 little-endian bytes of ::
 
-    owners int8[2000] | visits int64[2000] | W float64 | Q float64 | the method's tables float64
+    owners int8[2000] | visits int64[2000], byte-planed | W float64 | Q float64 | the method's tables float64
 
 W and Q each agent's in turn (Q row-major, 9 actions a state), the method's own
 tables in :data:`~wcore.job.METHOD_TABLES` order, row-major.  ``states`` (each
 agent's number of states) and ``own`` (the method's table names) say where each
-table lies.  Exact, a few KB for the paper's jobs, and checked with a handful of
-vectorised operations: :func:`check_wire` validates the compact form against
+table lies.  The visits are byte-planed (``layout`` 2): the 2000 lowest bytes
+of the counts, then the 2000 next, up to the highest — the planes of high bytes,
+zeros all, are what Zstandard skips fastest, and the sign is one plane's top
+bits; a result without ``layout`` (written before it) holds them as plain int64.
+Exact, a few KB for the paper's jobs, and checked with a handful of vectorised
+operations: :func:`check_wire` validates the compact form against
 its job without building a Result, so the coordinator stores the bytes it
 received.  ``arrays`` is bytes: results travel in binary frames
 (:class:`wire.protocol.ResultRequest`) and are stored in a BLOB column
@@ -45,14 +49,16 @@ from wcore.world import N_ACTIONS, N_FULL_STATES
 
 SCALARS = ("F", "P", "fitness", "delivered", "encounters", "seconds", "steps_per_second", "code_version", "engine",
            "compromise")  # fmt: skip
-FIELDS = frozenset({*SCALARS, "ownership", "states", "own", "arrays"})
+FIELDS = frozenset({*SCALARS, "ownership", "states", "own", "arrays", "layout"})
 #: The fields of the form before ``arrays`` (read, never written).
 OLD_FIELDS = frozenset({*SCALARS, "ownership", "owners", "visits", "W", "Q", "tables"})
-OPTIONAL = frozenset({"compromise", "tables"})
+OPTIONAL = frozenset({"compromise", "tables", "layout"})
 REQUIRED = FIELDS - OPTIONAL
 #: Agents a result may have, and the bytes of its owners and visits.
 MAX_AGENTS = 64
 _HEAD = N_FULL_STATES * (1 + 8)
+#: The ``layout`` written: visits byte-planed (1, or no ``layout``: plain int64).
+LAYOUT = 2
 
 
 @dataclass(frozen=True)
@@ -88,8 +94,10 @@ def to_wire(result: Result) -> dict[str, Any]:
     d["ownership"] = list(result.ownership)
     d["states"] = [w.size for w in result.W]
     d["own"] = [name for name, _ in result.tables]
+    d["layout"] = LAYOUT
     floats = np.concatenate([*result.W, *(q.ravel() for q in result.Q), *(t.ravel() for _, t in result.tables)])
-    raw = b"".join((result.owners.astype("<i1").tobytes(), result.visits.astype("<i8").tobytes(),
+    planes = np.ascontiguousarray(result.visits.astype("<i8").view(np.uint8).reshape(N_FULL_STATES, 8).T)
+    raw = b"".join((result.owners.astype("<i1").tobytes(), planes.tobytes(),
                     floats.astype("<f8", copy=False).tobytes()))
     d["arrays"] = _compressor().compress(raw)
     return d
@@ -161,38 +169,56 @@ def _tables(layout: _Layout, raw: bytes) -> Tables:
     n = len(layout.states)
     floats = np.frombuffer(raw, "<f8", layout.n_floats, _HEAD)
     pieces = [floats[lo:hi] for lo, hi in layout.spans]
-    return Tables(np.frombuffer(raw, "<i1", N_FULL_STATES), np.frombuffer(raw, "<i8", N_FULL_STATES, N_FULL_STATES),
-                  pieces[:n], [q.reshape(-1, N_ACTIONS) for q in pieces[n:2 * n]],
+    if layout.planed:
+        planes = np.frombuffer(raw, np.uint8, 8 * N_FULL_STATES, N_FULL_STATES).reshape(8, N_FULL_STATES)
+        visits = np.ascontiguousarray(planes.T).view("<i8").reshape(N_FULL_STATES)
+    else:
+        visits = np.frombuffer(raw, "<i8", N_FULL_STATES, N_FULL_STATES)
+    return Tables(np.frombuffer(raw, "<i1", N_FULL_STATES), visits, pieces[:n],
+                  [q.reshape(-1, N_ACTIONS) for q in pieces[n:2 * n]],
                   {name: t.reshape(shape) for name, shape, t in zip(layout.own, layout.shapes, pieces[2 * n:],
                                                                     strict=True)})
 
 
 def check_results(items: list[tuple[Any, Job | None]]) -> list[JobError | None]:
     """:func:`check_wire` of many results, each against its job — the coordinator's check of a
-    result message: each result's fields in turn, then the tables of all the results of one
-    layout together, in a dozen vectorised operations whatever their number.  Returns, for each,
+    result message: each result's fields in turn, then the tables of the results of one layout
+    :data:`CHUNK` at a time, each chunk's in one set of vectorised operations.  Returns, for each,
     None if it is fit to store, else the JobError naming its first fault (as check_wire's)."""
     errors: list[JobError | None] = [None] * len(items)
-    groups: dict[int, tuple[_Layout, list[int], list[bytes], list[_Meta]]] = {}  # by layout
+    groups: dict[int, tuple[_Layout, list[tuple[int, _Meta]]]] = {}  # by layout
     for k, (data, job) in enumerate(items):
         try:
             if _is_old(data):
                 _check_old(data, job)
                 continue
             d, layout, ownership = _check_fields(data, job)
-            raw = _raw(d["arrays"], layout.size)
         except JobError as exc:
             errors[k] = exc
             continue
-        _, places, raws, metas = groups.setdefault(id(layout), (layout, [], [], []))
-        places.append(k)
-        raws.append(raw)
-        metas.append((d, ownership, job))
-    for layout, places, raws, metas in groups.values():
-        rows = np.frombuffer(b"".join(raws), np.uint8).reshape(len(raws), layout.size)
-        for k, error in zip(places, _check_tables(layout, rows, metas), strict=True):
-            errors[k] = error
+        groups.setdefault(id(layout), (layout, []))[1].append((k, (d, ownership, job)))
+    for layout, members in groups.values():
+        for lo in range(0, len(members), CHUNK):
+            chunk, raws = [], []
+            for k, meta in members[lo:lo + CHUNK]:
+                try:
+                    raws.append(_raw(meta[0]["arrays"], layout.size))
+                    chunk.append((k, meta))
+                except JobError as exc:
+                    errors[k] = exc
+            if not chunk:
+                continue
+            rows = np.frombuffer(b"".join(raws), np.uint8).reshape(-1, layout.size)
+            for (k, _), error in zip(chunk, _check_tables(layout, rows, [meta for _, meta in chunk]), strict=True):
+                errors[k] = error
     return errors
+
+
+#: Results whose tables are checked together: enough to spread numpy's cost per call, few enough
+#: for their bytes (21 KB each for the paper's jobs) to stay in the CPU's cache from their
+#: decompression through every check (on a 2-core Xeon, 8 a chunk check in two thirds of the
+#: time 32 take).
+CHUNK = 8
 
 
 def _is_old(data: Any) -> bool:
@@ -211,7 +237,10 @@ def _check_fields(data: Any, job: Job | None) -> tuple[dict[str, Any], _Layout, 
             raise JobError("result.states", f"is {states!r:.80}; the job's agents have {expected.states} states")
         if own != expected.own:
             raise JobError("result.own", f"is {own!r:.80}; method {job.training.method} learns {expected.own}")
-    layout = _layout(_states(states), _own(own))
+    form = d.get("layout", 1)
+    if type(form) is not int or form not in (1, LAYOUT):
+        raise JobError("result.layout", f"must be 1 or {LAYOUT} (visits plain or byte-planed), got {form!r:.40}")
+    layout = _layout(_states(states), _own(own), form == LAYOUT)
     if len(ownership) != len(states):
         raise JobError("result.ownership", f"has {len(ownership)} shares for a result of {len(states)} agents")
     return d, layout, ownership
@@ -236,7 +265,8 @@ def _check_tables(layout: _Layout, rows: np.ndarray, metas: list[_Meta]) -> list
                          minlength=256 * m).reshape(m, 256)  # each row's owner_counts
     past = counts[:, n:256 + COMPROMISE].any(axis=1)  # agents past the last (-2 is a compromise, -1 unowned)
     compromised = counts[:, 256 + COMPROMISE] > 0
-    negative = (rows[:, N_FULL_STATES:_HEAD].view("<i8") < 0).any(axis=1)
+    top = rows[:, _HEAD - N_FULL_STATES:_HEAD] if layout.planed else rows[:, N_FULL_STATES + 7:_HEAD:8]
+    negative = (top.view(np.int8) < 0).any(axis=1)  # each count's highest byte (little-endian)
     finite = np.isfinite(rows[:, _HEAD:].view("<f8"))
     compromise, total = counts[:, 256 + COMPROMISE], counts[:, 256 + COMPROMISE] + counts[:, :n].sum(axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):  # a row owning no state is refused before
@@ -271,10 +301,11 @@ def _check_tables(layout: _Layout, rows: np.ndarray, metas: list[_Meta]) -> list
 
 @dataclass(frozen=True)
 class _Layout:
-    """Where each table lies in the float section of ``arrays``."""
+    """Where each table lies in the float section of ``arrays``, and how the visits are held."""
 
     states: list[int]
     own: list[str]
+    planed: bool  # the visits byte-planed (layout 2), or plain int64
     shapes: tuple[tuple[int, int], ...]  # the method's tables'
     spans: tuple[tuple[int, int], ...]  # (start, end) of each W, each Q, each of the method's tables
     ends: tuple[tuple[str, int], ...]  # each table's field and end, for naming a bad value
@@ -283,7 +314,7 @@ class _Layout:
 
 
 @functools.lru_cache(maxsize=1024)
-def _layout(states: tuple[int, ...], own: tuple[str, ...]) -> _Layout:
+def _layout(states: tuple[int, ...], own: tuple[str, ...], planed: bool = True) -> _Layout:
     n = len(states)
     shapes = tuple(table_shape(name, n) for name in own)
     sizes = [*states, *(N_ACTIONS * s for s in states), *(rows * columns for rows, columns in shapes)]
@@ -291,8 +322,8 @@ def _layout(states: tuple[int, ...], own: tuple[str, ...]) -> _Layout:
              *(f"result.tables.{name}" for name in own)]
     bounds = np.cumsum([0, *sizes]).tolist()
     spans = tuple(zip(bounds[:-1], bounds[1:], strict=True))
-    return _Layout(list(states), list(own), shapes, spans, tuple(zip(names, bounds[1:], strict=True)), bounds[-1],
-                   _HEAD + 8 * bounds[-1])
+    return _Layout(list(states), list(own), planed, shapes, spans, tuple(zip(names, bounds[1:], strict=True)),
+                   bounds[-1], _HEAD + 8 * bounds[-1])
 
 
 def _job_layout(job: Job) -> _Layout:
@@ -391,7 +422,7 @@ def _check_old(data: dict[str, Any], job: Job | None) -> Tables:
                         required=names or set())
     own = {name: _inflate(text, f"result.tables.{name}", 8 * math.prod(table_shape(name, n)))
            for name, text in packed.items()}
-    layout = _layout(tuple(w.size for w in W), tuple(own))
+    layout = _layout(tuple(w.size for w in W), tuple(own), planed=False)
     raw = b"".join([*head, *(a.tobytes() for a in (*W, *Q)), *own.values()])
     (error,) = _check_tables(layout, np.frombuffer(raw, np.uint8).reshape(1, -1), [(d, ownership, job)])
     if error is not None:
