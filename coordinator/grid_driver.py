@@ -56,7 +56,7 @@ def advance(store: Store, sweep: Any, config: SweepConfig, now: float) -> bool:
 def _queue_chunk(store: Store, config: SweepConfig, sweep_id: int, first: int, now: float) -> None:
     """Inside a transaction: jobs for points first .. first+CHUNK-1, and the new count."""
     last = min(config.n_points, first + CHUNK)
-    points = itertools.islice(config.grid_points(), first, last)
+    points = itertools.islice(config.grid_points(first), last - first)
     store.insert_jobs(
         sweep_id,
         (

@@ -1,5 +1,6 @@
 """A sweep's job specs composed of cached pieces are exactly the jobs built whole."""
 
+import itertools
 import json
 
 import pytest
@@ -36,3 +37,13 @@ def test_every_jobs_spec_is_the_job_built_whole(data):
             for replicate in range(config.replicates):
                 spec = config.spec(params, replicate)
                 assert json.dumps(spec) == json.dumps(config.job(params, replicate).to_dict()), params
+
+
+@pytest.mark.parametrize("data", CONFIGS.values(), ids=CONFIGS)
+def test_the_points_from_any_number_on_are_the_grids_points_from_there(data):
+    config = parse_sweep({"name": "points", **data})
+    paths = [path for path, _ in config.grid]
+    every = [dict(zip(paths, values)) for values in itertools.product(*(values for _, values in config.grid))]
+    assert list(config.grid_points()) == every
+    for start in range(len(every) + 2):
+        assert list(config.grid_points(start)) == every[start:], start

@@ -117,11 +117,21 @@ class SweepConfig:
     def _pieces(self) -> _Pieces:
         return _Pieces(self)
 
-    def grid_points(self) -> Iterator[dict[str, Any]]:
-        """Every point of the grid, in a fixed order, one at a time."""
+    def grid_points(self, start: int = 0) -> Iterator[dict[str, Any]]:
+        """The points of the grid from number ``start`` on, one at a time, in a fixed order: that of
+        ``itertools.product`` over the axes (the last varying fastest).  Point ``start`` is found by
+        its digits, not by making those before it: a grid of a million points is queued a chunk at a
+        time, and skipping to the last chunk would make a million points for a thousand."""
         paths = [path for path, _ in self.grid]
-        for values in itertools.product(*(values for _, values in self.grid)):
-            yield dict(zip(paths, values))
+        axes = [values for _, values in self.grid]
+        digits, rest = [], start
+        for values in reversed(axes):
+            rest, digit = divmod(rest, len(values))
+            digits.append(digit)
+        if rest:
+            return  # past the last point
+        digits.reverse()
+        yield from (dict(zip(paths, values)) for values in _product_from(axes, digits))
 
     def to_dict(self) -> dict[str, Any]:
         """The config as a plain mapping that :func:`parse_sweep` reads back to an equal value."""
@@ -317,3 +327,16 @@ def _unused(name: str, used: set[str]) -> str:
 def point_name(params: dict[str, Any]) -> str:
     """A point's name from what varies, e.g. ``r1=0.7 r3=0.1 r5=0.5``."""
     return " ".join(f"{path.rsplit('.', 1)[-1]}={value}" for path, value in params.items())
+
+
+def _product_from(axes: list[tuple[Any, ...]], digits: list[int]) -> Iterator[tuple[Any, ...]]:
+    """``itertools.product(*axes)`` from the combination whose index on each axis is ``digits`` on."""
+    if not axes:
+        yield ()
+        return
+    first, *others = axes
+    inner = _product_from(others, digits[1:])  # the rest of the first value's combinations
+    for k in range(digits[0], len(first)):
+        for tail in inner:
+            yield (first[k], *tail)
+        inner = itertools.product(*others)
