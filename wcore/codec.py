@@ -268,14 +268,23 @@ def _check_tables(layout: _Layout, rows: np.ndarray, metas: list[_Meta]) -> list
     top = rows[:, _HEAD - N_FULL_STATES:_HEAD] if layout.planed else rows[:, N_FULL_STATES + 7:_HEAD:8]
     negative = (top.view(np.int8) < 0).any(axis=1)  # each count's highest byte (little-endian)
     finite = np.isfinite(rows[:, _HEAD:].view("<f8"))
-    compromise, total = counts[:, 256 + COMPROMISE], counts[:, 256 + COMPROMISE] + counts[:, :n].sum(axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):  # a row owning no state is refused before
-        split, share = 100.0 * counts[:, :n] / total[:, None], 100.0 * compromise / total
-    same_split = (np.array([ownership for _, ownership, _ in metas]) == split).all(axis=1)
+    compromise = counts[:, 256 + COMPROMISE]
+    total = np.maximum(compromise + counts[:, :n].sum(axis=1), 1)  # 0 only where no state is owned: refused
+    split, share = 100.0 * counts[:, :n] / total[:, None], 100.0 * compromise / total
+    allowed = np.array([job is None or job.training.method in ACTION_METHODS for _, _, job in metas])
+    sound = ~past & ~(compromised & ~allowed) & ~negative & finite.all(axis=1)  # the tables, whatever the job
+    splits, shares = np.array([ownership for _, ownership, _ in metas]), np.array([d.get("compromise", 0.0)
+                                                                                    for d, _, _ in metas])
+    scored = (counts[:, 255] < N_FULL_STATES) & (splits == split).all(axis=1) & (shares == share)  # with a job
     errors: list[JobError | None] = []
-    for i, (d, ownership, job) in enumerate(metas):
+    for i, ((d, ownership, job), fine, fits) in enumerate(zip(metas, sound.tolist(), scored.tolist(), strict=True)):
         try:
-            lowest = COMPROMISE if job is None or job.training.method in ACTION_METHODS else -1
+            if fine and (job is None or fits):  # each of a row's checks passed but its scores', if any
+                if job is not None:
+                    _check_scores(d, job)
+                errors.append(None)
+                continue
+            lowest = COMPROMISE if allowed[i] else -1  # a row at fault: its first fault, named
             if past[i] or (compromised[i] and lowest == -1):
                 raise JobError("result.owners", f"names an agent outside {lowest} .. {n - 1}")
             if negative[i]:
@@ -283,17 +292,14 @@ def _check_tables(layout: _Layout, rows: np.ndarray, metas: list[_Meta]) -> list
             if not finite[i].all():
                 k = int(np.argmin(finite[i]))
                 raise JobError(next(name for name, hi in layout.ends if k < hi), "must hold finite numbers only")
-            if job is not None:
-                _check_scores(d, job)
-                if counts[i, 255] == N_FULL_STATES:
-                    raise JobError("result.owners", "owns no state")
-                if not same_split[i]:
-                    raise JobError("result.ownership", f"is {list(ownership)!r:.80}, not the owner table's split "
-                                   f"{split[i].tolist()!r:.80}")
-                if d.get("compromise", 0.0) != share[i]:
-                    raise JobError("result.compromise", f"is {d.get('compromise', 0.0)!r:.40}, not the owner "
-                                   f"table's {share[i].item()!r}")
-            errors.append(None)
+            _check_scores(d, job)
+            if counts[i, 255] == N_FULL_STATES:
+                raise JobError("result.owners", "owns no state")
+            if ownership != tuple(split[i].tolist()):
+                raise JobError("result.ownership", f"is {list(ownership)!r:.80}, not the owner table's split "
+                               f"{split[i].tolist()!r:.80}")
+            raise JobError("result.compromise", f"is {d.get('compromise', 0.0)!r:.40}, not the owner "
+                           f"table's {share[i].item()!r}")
         except JobError as exc:
             errors.append(exc)
     return errors
