@@ -1,7 +1,7 @@
 """The compact form of a :class:`~wcore.job.Result`: how results travel and are stored.
 
 The scalars of ``Result.to_dict()`` as they are, and every table in one field,
-``arrays``: the Zstandard-compressed (level 1, the frame declaring its size)
+``arrays``: the Zstandard-compressed (level 4, the frame declaring its size)
 little-endian bytes of ::
 
     owners int8[2000] | visits int64[2000], byte-planed | W float64 | Q float64 | the method's tables float64
@@ -77,9 +77,16 @@ class Tables:
 _zstd = threading.local()
 
 
+#: Zstandard's level for results: the lowest whose frames of a mostly empty table (a short job's
+#: visits and owners) inflate in a third of level 1's time (5 us, not 14, for a 21 KB 300-step
+#: result) — the coordinator inflates every result, a worker deflates each once, at a cost level 4
+#: barely raises (9 -> 9.5 us; 17 -> 21 us for a paper-size result, inflated in 11 us at either).
+ZSTD_LEVEL = 4
+
+
 def _compressor() -> zstandard.ZstdCompressor:
     if not hasattr(_zstd, "compressor"):
-        _zstd.compressor = zstandard.ZstdCompressor(level=1)
+        _zstd.compressor = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
     return _zstd.compressor
 
 
@@ -260,22 +267,27 @@ def _check_tables(layout: _Layout, rows: np.ndarray, metas: list[_Meta]) -> list
     their fields, ownership splits and jobs (``metas``): owners naming one of the agents, -1 or (for
     no job, or a method choosing actions) a compromise; visits that are counts; finite floats; and,
     with a job, the scores (:func:`_check_scores`).  Each row's first fault, or None."""
-    n, m = len(layout.states), len(rows)
-    counts = np.bincount((rows[:, :N_FULL_STATES] + np.arange(0, 256 * m, 256)[:, None]).ravel(),
-                         minlength=256 * m).reshape(m, 256)  # each row's owner_counts
-    past = counts[:, n:256 + COMPROMISE].any(axis=1)  # agents past the last (-2 is a compromise, -1 unowned)
-    compromised = counts[:, 256 + COMPROMISE] > 0
+    n = len(layout.states)
+    owners = rows[:, :N_FULL_STATES]  # as uint8: agent i is i, a compromise 256 + COMPROMISE, unowned 255
+
+    def owning(value: int) -> np.ndarray:  # each row's states owned by ``value`` (a pass over the bytes,
+        return np.add.reduce(owners == value, axis=1, dtype=np.uint16)  # 3x faster than np.bincount's)
+
+    agents = np.stack([owning(i) for i in range(n)], axis=1)
+    compromise, unowned = owning(256 + COMPROMISE), owning(255)
+    owned = compromise + agents.sum(axis=1)
+    past = owned + unowned < N_FULL_STATES  # a state owned by none of these: an agent past the last
+    compromised = compromise > 0
     top = rows[:, _HEAD - N_FULL_STATES:_HEAD] if layout.planed else rows[:, N_FULL_STATES + 7:_HEAD:8]
     negative = (top.view(np.int8) < 0).any(axis=1)  # each count's highest byte (little-endian)
     finite = np.isfinite(rows[:, _HEAD:].view("<f8"))
-    compromise = counts[:, 256 + COMPROMISE]
-    total = np.maximum(compromise + counts[:, :n].sum(axis=1), 1)  # 0 only where no state is owned: refused
-    split, share = 100.0 * counts[:, :n] / total[:, None], 100.0 * compromise / total
+    total = np.maximum(owned, 1)  # 0 only where no state is owned: refused
+    split, share = 100.0 * agents / total[:, None], 100.0 * compromise / total
     allowed = np.array([job is None or job.training.method in ACTION_METHODS for _, _, job in metas])
     sound = ~past & ~(compromised & ~allowed) & ~negative & finite.all(axis=1)  # the tables, whatever the job
     splits, shares = np.array([ownership for _, ownership, _ in metas]), np.array([d.get("compromise", 0.0)
                                                                                     for d, _, _ in metas])
-    scored = (counts[:, 255] < N_FULL_STATES) & (splits == split).all(axis=1) & (shares == share)  # with a job
+    scored = (unowned < N_FULL_STATES) & (splits == split).all(axis=1) & (shares == share)  # with a job
     errors: list[JobError | None] = []
     for i, ((d, ownership, job), fine, fits) in enumerate(zip(metas, sound.tolist(), scored.tolist(), strict=True)):
         try:
@@ -293,7 +305,7 @@ def _check_tables(layout: _Layout, rows: np.ndarray, metas: list[_Meta]) -> list
                 k = int(np.argmin(finite[i]))
                 raise JobError(next(name for name, hi in layout.ends if k < hi), "must hold finite numbers only")
             _check_scores(d, job)
-            if counts[i, 255] == N_FULL_STATES:
+            if unowned[i] == N_FULL_STATES:
                 raise JobError("result.owners", "owns no state")
             if ownership != tuple(split[i].tolist()):
                 raise JobError("result.ownership", f"is {list(ownership)!r:.80}, not the owner table's split "
