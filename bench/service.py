@@ -5,7 +5,8 @@
 ``throughput``  a grid of tiny jobs (a few hundred steps each) through coordinator,
                 workers and store: jobs per second, end to end.
 ``memory``      the coordinator's resident memory idle, before and after a 1 000 000-job
-                grid is submitted, and while it is being leased.
+                grid is submitted, and while it is being leased (with ``--whole``, until
+                every job is done: the coordinator's most memory, and its CPU per result).
 ``cost``        where the coordinator's time per result goes: its request handlers called in
                 this process on a real store (no Zenoh between), the CPU seconds of leasing,
                 of storing results (checked, stored, committed) and of queueing the grid's
@@ -27,6 +28,7 @@ Every part runs a real coordinator process and real worker processes over Zenoh
 on 127.0.0.1 (scouting off), as the tests do.
 
     python bench/service.py [efficiency|throughput|cost|memory|startup|all] [--workers 2] [--batch-seconds S]
+                            [--whole]
 """
 
 from __future__ import annotations
@@ -208,7 +210,7 @@ def rss_kib(pid: int) -> int:
     raise RuntimeError("no VmRSS")
 
 
-def memory(workers: int) -> None:
+def memory(workers: int, whole: bool = False) -> None:
     def run(cluster: LocalCluster) -> None:
         pid = cluster.coordinator.pid
         before = rss_kib(pid)
@@ -221,12 +223,20 @@ def memory(workers: int) -> None:
         submitted = rss_kib(pid)
         print(f"memory: idle coordinator RSS {before / 1024:.0f} MiB; a {100 ** 3}-job grid stored in "
               f"{elapsed:.1f} s; RSS {submitted / 1024:.0f} MiB after")
-        samples = []
-        for _ in range(8):
-            time.sleep(5)
-            samples.append((cluster.sweep_status(sweep_id)["counts"]["done"], rss_kib(pid)))
+        samples, cpu = [], cpu_seconds(pid)
+        while True:
+            time.sleep(30 if whole else 5)
+            counts = cluster.sweep_status(sweep_id)["counts"]
+            samples.append((counts["done"], rss_kib(pid)))
+            if counts["done"] + counts["failed"] == 100 ** 3 if whole else len(samples) == 8:
+                break
+        cpu = cpu_seconds(pid) - cpu
         series = ", ".join(f"{done} done: {rss / 1024:.0f}" for done, rss in samples)
         print(f"memory: RSS (MiB) while {workers} workers work through it: {series}")
+        if whole:
+            done, most = samples[-1][0], max(rss for _, rss in samples)
+            print(f"memory: all {done} jobs done in {time.monotonic() - started:.0f} s, RSS at most "
+                  f"{most / 1024:.0f} MiB; coordinator CPU {1e6 * cpu / done:.0f} us a result")
 
     with_cluster(workers, run)
 
@@ -305,13 +315,15 @@ def main() -> None:
                         choices=["efficiency", "throughput", "cost", "memory", "startup", "all"])
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--batch-seconds", help="the workers' --batch-seconds (default: theirs)")
+    parser.add_argument("--whole", action="store_true",
+                        help="memory: work through the whole million-job grid (some 7 minutes), not 40 s of it")
     args = parser.parse_args()
     global BATCH_SECONDS
     BATCH_SECONDS = args.batch_seconds
     print(f"machine: {machine()}")
     for part in ("efficiency", "throughput", "cost", "memory", "startup"):
         if args.part in (part, "all"):
-            globals()[part](args.workers)
+            globals()[part](args.workers, **({"whole": args.whole} if part == "memory" else {}))
 
 
 if __name__ == "__main__":
