@@ -34,14 +34,16 @@ def start(store: Store, config: SweepConfig, source: str, now: float) -> int:
     return sweep_id
 
 
-def advance(store: Store, sweep: Any, config: SweepConfig, now: float) -> bool:
+def advance(store: Store, sweep: Any, config: SweepConfig, now: float, queued: int) -> bool:
     """Queue the next chunk if the queue runs low; finish the sweep when every job ended.
 
-    Returns True when new jobs were queued.
+    ``queued`` is the coordinator's count of the jobs waiting, all sweeps together (counted at
+    its ticks and whenever jobs are queued, less those leased since: probing the store for it
+    after every result message cost ~0.2 ms, 7 us a job).  Returns True when new jobs were queued.
     """
     done_points = sweep["materialized"]
     if done_points is not None and done_points < config.n_points:
-        if store.queued_jobs(limit=LOW_WATER) >= LOW_WATER:
+        if queued >= LOW_WATER:
             return False
         with store.transaction(durable=False):  # lost to a power cut, the chunk is queued again
             _queue_chunk(store, config, sweep["id"], done_points, now)

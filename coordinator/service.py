@@ -261,8 +261,9 @@ class Coordinator:
         if lapsed:
             log.info("%d lease(s) ended; jobs back in the queue", len(lapsed))
             self._wake()
+        else:
+            self._count_queue()  # jobs paused, cancelled or failed back into the queue since the last count
         self.advance_sweeps()
-        self._count_queue()
 
     def _lapse_unseen(self, now: float) -> list[int]:
         """After a start's grace: the leases of workers whose liveliness token never showed."""
@@ -281,7 +282,9 @@ class Coordinator:
         for sweep in self.store.running_sweeps():
             try:
                 config = self._config(sweep)
-                if driver(sweep["kind"]).advance(self.store, sweep, config, self.clock()):
+                now = self.clock()
+                if (grid_driver.advance(self.store, sweep, config, now, self.queued) if sweep["kind"] == "grid"
+                        else driver(sweep["kind"]).advance(self.store, sweep, config, now)):
                     self._wake()
             except StoreError:
                 raise  # the store, not the sweep: tried again at the next tick

@@ -57,6 +57,24 @@ def test_grid_sweep_with_two_workers_gives_the_results_of_train(cluster, tmp_pat
     assert Result.from_dict(json.loads(train.stdout)).science() == result.science()
 
 
+def test_a_grid_of_several_chunks_queues_each_point_once_and_stores_every_result(cluster):
+    # The coordinator queues a grid 1000 points at a time, each chunk from its first point's index on.
+    cluster.start_coordinator()
+    cluster.start_worker()
+    cluster.start_worker()
+    r1, r3 = [round(0.01 * k, 2) for k in range(50)], [round(0.1 * k, 1) for k in range(50)]
+    sweep_id = cluster.submit(tiny_grid(training={"q_steps": 20, "w_steps": 20, "test_steps": 20},
+                                        grid={"rewards.r1": r1, "rewards.r3": r3}))
+    status = cluster.wait_done(sweep_id, timeout=300)
+    assert status["counts"]["done"] == 2500 and status["counts"]["failed"] == 0
+    with Store(cluster.db, readonly=True) as store:
+        points = store.points_by_params(sweep_id)
+        assert set(store.results_per_job(sweep_id).values()) == {1} and len(store.results_per_job(sweep_id)) == 2500
+    assert sorted(points.values()) == list(range(2500))
+    assert {k: json.loads(params) for params, k in points.items()} == {
+        k: {"rewards.r1": a, "rewards.r3": b} for k, (a, b) in enumerate((a, b) for a in r1 for b in r3)}
+
+
 def test_a_grid_over_how_the_test_is_scored_stores_every_result(cluster):
     # Results are checked against their own job's test length and fitness weights, not a sweep-wide job's.
     cluster.start_coordinator()
