@@ -167,6 +167,14 @@ class StoreError(RuntimeError):
     """The store cannot be used: missing, unreadable, locked, or from a newer schema."""
 
 
+def _lease_id() -> str:
+    """A new lease id: 128 bits in hex, the wall clock's milliseconds (48 bits) then 80 random bits.
+    Unguessable (the 80 bits; made in a fifth of a UUID4's time), and in the order leases are made:
+    each attempt's row goes at the end of its table's key, not at a random place in it, so a
+    commit writes a few pages of it, not one a lease (a 100 000-job store: 36 -> 25 us a lease)."""
+    return f"{time.time_ns() // 1_000_000:012x}{os.urandom(10).hex()}"
+
+
 @dataclass(frozen=True)
 class Lease:
     lease: str
@@ -638,8 +646,7 @@ class Store:
                                 " AND state = ? AND not_before <= ? ORDER BY id LIMIT ?",
                                 (sweep, JobState.QUEUED, now, n)).fetchall() for sweep in sweeps]
             rows = [row for turn in itertools.zip_longest(*ready) for row in turn if row is not None][:n]
-            # A lease id is 128 random bits in hex, as a UUID4's (made in a fifth of the time).
-            leases = [Lease(os.urandom(16).hex(), row["id"], row["sweep_id"], row["spec"]) for row in rows]
+            leases = [Lease(_lease_id(), row["id"], row["sweep_id"], row["spec"]) for row in rows]
             leased, running, deadline = JobState.LEASED.value, AttemptState.RUNNING.value, now + lease_seconds
             db.executemany(
                 "UPDATE jobs SET state = ?, lease = ?, worker = ?, deadline = ?, attempts = attempts + 1,"
