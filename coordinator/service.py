@@ -65,6 +65,9 @@ RECONNECT_GRACE = 10.0
 GROUP_COMMIT = 32
 #: How soon a worker whose liveliness token is not seen yet should ask again for leases.
 UNSEEN_RETRY = 0.2
+#: Parsed jobs kept for checking results against (:meth:`Coordinator._job_of`): one per sweep, method and
+#: scoring of the test; past this many, the coordinator starts afresh (each costs ~50 us to parse again).
+MAX_SHAPE_JOBS = 1024
 #: The queue is counted up to this many jobs (:meth:`Coordinator._count_queue`).
 QUEUE_COUNT_LIMIT = 8192
 
@@ -419,6 +422,8 @@ class Coordinator:
         if key is None:
             return None, None
         if key not in self.shape_jobs:
+            if len(self.shape_jobs) >= MAX_SHAPE_JOBS:  # a grid over a thousand fitness weights, say
+                self.shape_jobs.clear()
             self.shape_jobs[key] = (Job.from_dict(self.store.job_spec(job_id)), self.store.sweep_code_version(key[0]))
         return self.shape_jobs[key]
 
