@@ -2,8 +2,8 @@
 
 ``efficiency``  the paper grid (125 jobs) with N workers: wall time from the first
                 lease to the last stored result against (sum of job times) / N.
-``throughput``  a grid of tiny jobs (a few hundred steps each) through coordinator,
-                workers and store: jobs per second, end to end.
+``throughput``  a grid of 12 000 tiny jobs (300 steps each) through coordinator,
+                workers and store: jobs per second, end to end, and the workers' CPU a job.
 ``memory``      the coordinator's resident memory idle, before and after a 1 000 000-job
                 grid is submitted, and while it is being leased (with ``--whole``, until
                 every job is done: the coordinator's most memory, and its CPU per result).
@@ -11,7 +11,7 @@
                 this process on a real store (no Zenoh between), the CPU seconds of leasing,
                 of storing results (checked, stored, committed) and of queueing the grid's
                 next chunks, per job, for the throughput part's jobs and for results as large
-                as the paper's.
+                as the paper's; and first the check of a message's results alone.
 ``startup``     ``wsweep run`` on the paper grid (one seed a point, N workers) against a bare
                 ``multiprocessing.Pool(N).map(run_job, jobs)`` over the same jobs, both timed
                 as whole processes (numba cache warm); and the shipped 3-seed grid with one
@@ -34,6 +34,8 @@ on 127.0.0.1 (scouting off), as the tests do.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import itertools
 import json
 import math
 import os
@@ -118,32 +120,68 @@ def efficiency(workers: int) -> None:
     with_cluster(workers, run)
 
 
-def throughput(workers: int, points: int = 4000) -> None:
+def throughput(workers: int, points: int = 12000) -> None:
     def run(cluster: LocalCluster) -> None:
         values = [round(0.1 + 0.9 * k / (points - 1), 9) for k in range(points)]
         config = tiny_grid(training={"q_steps": 100, "w_steps": 100, "test_steps": 100},
                            grid={"rewards.r1": values})
         cpu_before = cpu_seconds(cluster.coordinator.pid)
+        workers_before = sum(map(tree_cpu_seconds, cluster.workers))
         sweep_id = cluster.submit(config)
         cluster.wait_done(sweep_id, timeout=600)
         cpu = cpu_seconds(cluster.coordinator.pid) - cpu_before
+        worker_cpu = sum(map(tree_cpu_seconds, cluster.workers)) - workers_before
         wall, job_seconds, n = span(cluster.db, sweep_id)
         print(f"throughput: {n} jobs of 300 steps, {workers} workers: {wall:.2f} s -> {n / wall:.0f} jobs/s "
               f"(compute alone: {1000 * job_seconds / n:.2f} ms a job); coordinator CPU {cpu:.2f} s = "
-              f"{1e6 * cpu / n:.0f} us per result stored")
+              f"{1e6 * cpu / n:.0f} us per result stored; workers' CPU {1e6 * worker_cpu / n:.0f} us a job")
 
     with_cluster(workers, run)
 
 
+def tree_cpu_seconds(process: subprocess.Popen) -> float:
+    """User + system CPU seconds of a process and its children (a worker's pool) so far."""
+    children = Path(f"/proc/{process.pid}/task/{process.pid}/children").read_text().split()
+    total = 0.0
+    for pid in [process.pid, *map(int, children)]:
+        with contextlib.suppress(FileNotFoundError):  # ended meanwhile
+            total += cpu_seconds(pid)
+    return total
+
+
 def cost(workers: int, points: int = 4000, batch: int = 32) -> None:
     """The coordinator's CPU per job, piece by piece, for results of 300-step jobs and for results
-    as large as the paper's (``workers`` is not used: one caller here)."""
+    as large as the paper's (``workers`` is not used: one caller here); first, the check of a
+    message's results alone."""
     values = [round(0.1 + 0.9 * k / (points - 1), 9) for k in range(points)]
     tiny = tiny_grid(training={"q_steps": 100, "w_steps": 100, "test_steps": 100}, grid={"rewards.r1": values})
-    _cost("300-step jobs' results", tiny, points, batch, reuse=None)
     paper = {**yaml.safe_load(Path("configs/paper-systematic.yaml").read_text()), "replicates": 1,
              "grid": {"rewards.r1": values}}
+    checks = ", ".join(f"{what} {_check_cost(config, batch):.1f}" for what, config in (("300-step", tiny),
+                                                                                        ("paper-size", paper)))
+    print(f"cost: checking a message of {batch} results against their jobs, CPU per result (us): {checks}")
+    _cost("300-step jobs' results", tiny, points, batch, reuse=None)
     _cost("paper-size results", paper, points, batch, reuse=8)
+
+
+def _check_cost(config: dict, batch: int) -> float:
+    """Microseconds of CPU that :func:`wcore.codec.check_results` takes a result, best of 7 rounds,
+    on ``batch`` results of 8 of ``config``'s jobs."""
+    from wcore import codec
+    from wcore.sweep import parse_sweep
+    from wcore.train import run_job
+
+    sweep = parse_sweep(config)
+    jobs = [sweep.job(params, 0) for params in itertools.islice(sweep.grid_points(), 8)]
+    results = [codec.to_wire(run_job(job)) for job in jobs]
+    items = [(results[k % 8], jobs[k % 8]) for k in range(batch)]
+    best = math.inf
+    for _ in range(7):
+        started = time.process_time()
+        for _ in range(50):
+            codec.check_results(items)
+        best = min(best, (time.process_time() - started) / 50)
+    return 1e6 * best / batch
 
 
 def _cost(what: str, config: dict, points: int, batch: int, reuse: int | None) -> None:
