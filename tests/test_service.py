@@ -201,11 +201,14 @@ def test_embedded_run_replaces_a_worker_process_past_a_jobs_time_limit(tmp_path)
 def test_an_interrupted_embedded_run_stops_its_workers_in_order_and_its_store_carries_on(tmp_path):
     """Ctrl-C (SIGINT to the run's process group, as a terminal sends it) reaches the run alone: its
     workers finish the job in hand, store it and hand back the rest before the coordinator stops, so
-    no job is left leased; a coordinator and a worker started on the store later finish the sweep."""
+    no job is left leased; a coordinator and a worker started on the store later finish the sweep.
+
+    Its 20 jobs take ~0.15 s each, so the sweep outlasts the workers' first report (they report
+    every half second) by a second or more: the interrupt comes while jobs remain."""
     config = tmp_path / "long.yaml"
     config.write_text(json.dumps(tiny_grid(grid={"rewards.r1": [round(0.1 * k, 1) for k in range(1, 11)],
                                                  "rewards.r3": [0.1, 0.5]},
-                                           training={"q_steps": 300_000, "w_steps": 300_000, "test_steps": 1000})))
+                                           training={"q_steps": 1_000_000, "w_steps": 1_000_000, "test_steps": 1000})))
     db = tmp_path / "sweeps.db"
     with open(tmp_path / "run.err", "w+") as err:
         run = subprocess.Popen([sys.executable, "-m", "wsweep", "run", str(config), "--workers", "2", "--db", str(db)],
