@@ -393,11 +393,12 @@ class Coordinator:
         form (finite numbers throughout) whose tables and scores fit the stored job
         it claims to be for, computed by the code version its sweep was submitted
         under (:func:`wcore.codec.check_results`: all of a message's results at once).
-        An outcome for no such job is left to the store, which rejects it as an
-        unknown lease.
+        An outcome for no such job is left unread to the store, which rejects it as
+        an unknown lease (its tables, whatever size they claim, are never inflated).
         """
         keys = self.store.jobs_check_keys([o.job_id for o in results.values()])
-        jobs = [self._job_of(o.job_id, keys.get(o.job_id)) for o in results.values()]
+        results = {k: o for k, o in results.items() if o.job_id in keys}
+        jobs = [self._job_of(o.job_id, keys[o.job_id]) for o in results.values()]
         errors = codec.check_results([(o.result, job) for o, (job, _) in zip(results.values(), jobs, strict=True)])
         refused = {}
         for (k, outcome), (_, version), error in zip(results.items(), jobs, errors, strict=True):
@@ -409,18 +410,16 @@ class Coordinator:
                 log.warning("rejected outcome: %.500s", refused[k])
         return refused
 
-    def _job_of(self, job_id: int, key: tuple[int, str] | None) -> tuple[Job | None, str | None]:
+    def _job_of(self, job_id: int, key: tuple[int, str]) -> tuple[Job, str | None]:
         """A job like job ``job_id`` in all a result must fit — its sweep's agents, its method and
         the parameters scoring its test (``key``, :meth:`Store.jobs_check_keys`) — and the sweep's
-        code version; (None, None) if there is no such job (``key`` None).
+        code version.
 
         The jobs of a sweep differ in rewards, world, training or seed, never in
         their agents' senses, so one parsed job per sweep, method (which sets the
         result's own tables and whether a state may be a compromise) and scoring
         serves every result.
         """
-        if key is None:
-            return None, None
         if key not in self.shape_jobs:
             if len(self.shape_jobs) >= MAX_SHAPE_JOBS:  # a grid over a thousand fitness weights, say
                 self.shape_jobs.clear()

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import signal
 import time
+from pathlib import Path
 
 import pytest
 import zenoh
@@ -14,6 +15,7 @@ import zstandard
 from coordinator.store import Store
 from tests.service_helpers import Cluster, start_raising_worker, tiny_grid, wsweep
 from wcore import codec
+from wcore.config import job_from_config
 from wcore.job import Job
 from wcore.train import run_job
 from wire import protocol as p
@@ -151,6 +153,38 @@ def test_a_result_whose_tables_would_inflate_past_their_size_is_refused_unread(t
         answer = p.ask(c.session, p.KEY_RESULT, p.ResultRequest("bomber", (outcome,)).encode(), 10)
         assert p.ResultReply.decode(answer.ok).acks == (p.AckItem(grant.job_id, p.Ack.STORED),)
         assert_exact(c.db, sweep)
+        token.undeclare()
+    finally:
+        c.close()
+
+
+def peak_rss_kib(pid: int) -> int:
+    status = Path(f"/proc/{pid}/status").read_text()
+    return int(next(line.split()[1] for line in status.splitlines() if line.startswith("VmHWM:")))
+
+
+def test_results_for_no_such_job_are_rejected_without_inflating_their_tables(tmp_path):
+    """Results naming jobs that do not exist go to the store unread, which rejects them as unknown
+    leases: forty that each claim 64 agents of 2000 states (10 MB of tables apiece, a few hundred
+    bytes of zeros deflated) cost the coordinator no memory."""
+    c = Cluster(tmp_path)
+    try:
+        c.start_coordinator()
+        token = c.session.liveliness().declare_token(p.worker_key("claimer"))
+        wait_for(lambda: "claimer" in c.service.status(None)["workers"], 10, what="the token")
+        result = codec.to_wire(run_job(job_from_config({"training": {"q_steps": 100, "w_steps": 100,
+                                                                      "test_steps": 100}})))
+        size = 9 * 2000 + 8 * 64 * 2000 * 10  # owners, visits, then each agent's W and Q
+        huge = {**result, "states": [2000] * 64, "ownership": [100 / 64] * 64,
+                "arrays": zstandard.ZstdCompressor().compress(bytes(size))}
+        frame = p.ResultRequest("claimer", tuple(p.Outcome(f"lease{k}", 10_000 + k, result=huge)
+                                                 for k in range(40))).encode()
+        assert len(frame) < 200_000
+        before = peak_rss_kib(c.coordinator.pid)
+        acks = p.ResultReply.decode(p.ask(c.session, p.KEY_RESULT, frame, 30).ok).acks
+        assert [(a.status, a.error) for a in acks] == [(p.Ack.REJECTED, None)] * 40
+        assert c.service.status(None)["counters"]["rejected_outcomes"] == 40
+        assert peak_rss_kib(c.coordinator.pid) - before < 8 * 1024
         token.undeclare()
     finally:
         c.close()

@@ -190,8 +190,9 @@ def _tables(layout: _Layout, raw: bytes) -> Tables:
 def check_results(items: list[tuple[Any, Job | None]]) -> list[JobError | None]:
     """:func:`check_wire` of many results, each against its job — the coordinator's check of a
     result message: each result's fields in turn, then the tables of the results of one layout
-    :data:`CHUNK` at a time, each chunk's in one set of vectorised operations.  Returns, for each,
-    None if it is fit to store, else the JobError naming its first fault (as check_wire's)."""
+    about :data:`CHUNK_BYTES` at a time, each chunk's in one set of vectorised operations.
+    Returns, for each, None if it is fit to store, else the JobError naming its first fault (as
+    check_wire's)."""
     errors: list[JobError | None] = [None] * len(items)
     groups: dict[int, tuple[_Layout, list[tuple[int, _Meta]]]] = {}  # by layout
     for k, (data, job) in enumerate(items):
@@ -205,9 +206,10 @@ def check_results(items: list[tuple[Any, Job | None]]) -> list[JobError | None]:
             continue
         groups.setdefault(id(layout), (layout, []))[1].append((k, (d, ownership, job)))
     for layout, members in groups.values():
-        for lo in range(0, len(members), CHUNK):
+        per_chunk = max(1, CHUNK_BYTES // layout.size)
+        for lo in range(0, len(members), per_chunk):
             chunk, raws = [], []
-            for k, meta in members[lo:lo + CHUNK]:
+            for k, meta in members[lo:lo + per_chunk]:
                 try:
                     raws.append(_raw(meta[0]["arrays"], layout.size))
                     chunk.append((k, meta))
@@ -221,11 +223,11 @@ def check_results(items: list[tuple[Any, Job | None]]) -> list[JobError | None]:
     return errors
 
 
-#: Results whose tables are checked together: enough to spread numpy's cost per call, few enough
-#: for their bytes (21 KB each for the paper's jobs) to stay in the CPU's cache from their
-#: decompression through every check (on a 2-core Xeon, 8 a chunk check in two thirds of the
-#: time 32 take).
-CHUNK = 8
+#: Bytes of results' tables checked together: enough results to spread numpy's cost per call, few
+#: enough for their bytes to stay in the CPU's cache from their decompression through every check
+#: (on a 2-core Xeon, 4 to 16 paper-size results of 21 KB a chunk check in two thirds of the time
+#: 32 take), and no more memory than that whatever the results' size (a larger result alone).
+CHUNK_BYTES = 192 * 1024
 
 
 def _is_old(data: Any) -> bool:
