@@ -1,6 +1,7 @@
 """The compact form of a result (wire and store) and the frames it travels in: exact round trip, and clear errors."""
 
 import base64
+import dataclasses
 import itertools
 import json
 import zlib
@@ -33,6 +34,11 @@ def raw_arrays(result) -> bytes:
     return zstandard.ZstdDecompressor().decompress(codec.to_wire(result)["arrays"])
 
 
+def head(result) -> int:
+    """Bytes of ``result``'s arrays before its floats: the owners, then its visits' byte planes."""
+    return 2000 * (1 + codec.to_wire(result)["visit_bytes"])
+
+
 def test_the_compact_form_round_trips_exactly_through_the_store_and_a_frame(result):
     wire = codec.to_wire(result)
     assert isinstance(wire["arrays"], bytes)
@@ -55,17 +61,27 @@ def test_results_stored_with_deflated_base64_arrays_read_back_exactly(result):
     assert codec.from_wire(codec.from_stored(body, arrays)) == result
 
 
+@pytest.mark.parametrize(("largest", "planes"), [(0, 1), (255, 1), (256, 2), (112_575, 3), (2**40, 6), (2**62, 8)])
+def test_the_visits_take_the_byte_planes_their_largest_count_needs(result, largest, planes):
+    visits = np.zeros(2000, np.int64)
+    visits[1999] = largest
+    visits[:1000] = np.arange(1000) % (largest + 1)
+    planed = dataclasses.replace(result, visits=visits)
+    wire = codec.to_wire(planed)
+    assert wire["visit_bytes"] == planes
+    assert len(raw_arrays(planed)) == 2000 * (1 + planes) + 8 * sum(w.size for w in result.W) * 10
+    assert codec.from_wire(wire) == planed
+
+
 def test_results_stored_before_the_visits_were_byte_planed_read_back_exactly(result):
-    """Layout 1 (no ``layout`` field): the visits as plain little-endian int64."""
+    """No ``visit_bytes`` field: the visits as 2000 plain little-endian int64."""
     wire = codec.to_wire(result)
-    assert wire["layout"] == 2
-    raw = raw_arrays(result)
-    plain = np.frombuffer(raw, np.uint8, 16000, 2000).reshape(8, 2000).T.tobytes()
-    assert np.array_equal(np.frombuffer(plain, "<i8"), result.visits)
-    old = {k: v for k, v in wire.items() if k != "layout"} | {"arrays": zstd(raw[:2000] + plain + raw[18000:])}
+    raw, plain = raw_arrays(result), result.visits.astype("<i8").tobytes()
+    old = {k: v for k, v in wire.items() if k != "visit_bytes"} | {
+        "arrays": zstd(raw[:2000] + plain + raw[head(result):])}
     body, arrays = codec.to_stored(old)
     assert codec.from_wire(codec.from_stored(body, arrays)) == result
-    negative = {**old, "arrays": zstd(raw[:2000] + b"\1" * 15999 + b"\x80" + raw[18000:])}
+    negative = {**old, "arrays": zstd(raw[:2000] + b"\1" * 15999 + b"\x80" + raw[head(result):])}
     with pytest.raises(JobError, match="result.visits"):
         codec.check_wire(negative)
     assert [str(e).split(":")[0] if e else None for e in codec.check_results([(old, None), (negative, None)])] == [
@@ -75,7 +91,7 @@ def test_results_stored_before_the_visits_were_byte_planed_read_back_exactly(res
 def packed(result, owners=None, visits=None, floats=None) -> bytes:
     """The ``arrays`` field of ``result`` with some of its sections replaced by raw bytes."""
     raw = raw_arrays(result)
-    sections = [raw[:2000], raw[2000:18000], raw[18000:]]
+    sections = [raw[:2000], raw[2000:head(result)], raw[head(result):]]
     for k, replacement in enumerate((owners, visits, floats)):
         if replacement is not None:
             sections[k] = replacement
@@ -84,7 +100,7 @@ def packed(result, owners=None, visits=None, floats=None) -> bytes:
 
 def nan_at(result, k: int) -> bytes:
     """The float section of ``result`` with its k-th value a NaN."""
-    values = bytearray(raw_arrays(result)[18000:])
+    values = bytearray(raw_arrays(result)[head(result):])
     values[8 * k : 8 * k + 8] = b"\0\0\0\0\0\0\xf8\x7f"
     return bytes(values)
 
@@ -105,7 +121,7 @@ MALFORMED = [
         (lambda d, r: d.update(arrays=deflated(b"\0" * 10)), "result.arrays"),  # too short
         (lambda d, r: d.update(arrays=deflated(b"\0" * 20_000_000)), "result.arrays"),  # inflates too far
         (lambda d, r: d.update(arrays=packed(r, owners=b"\x07" * 2000)), "result.owners"),  # no such agent
-        (lambda d, r: d.update(arrays=packed(r, visits=b"\xff" * 16000)), "result.visits"),  # negative
+        (lambda d, r: d.update(visit_bytes=8, arrays=packed(r, visits=b"\xff" * 16000)), "result.visits"),  # -1
         (lambda d, r: d.update(arrays=packed(r, floats=nan_at(r, 3))), "result.W[0]"),
         (lambda d, r: d.update(arrays=packed(r, floats=nan_at(r, 40 + 9 * 20 + 5))), "result.Q[1]"),
         (lambda d, r: d.update(states=[20, 10]), "result.ownership"),  # too few agents for the ownership
@@ -115,9 +131,11 @@ MALFORMED = [
         (lambda d, r: d.update(own=["nope"]), "result.own"),
         (lambda d, r: d.update(own=["Q_switch"]), "result.arrays"),  # its table is not there
         (lambda d, r: d.update(ownership=[]), "result.ownership"),
-        (lambda d, r: d.update(layout=3), "result.layout"),
-        (lambda d, r: d.update(layout=True), "result.layout"),
-        (lambda d, r: d.update(arrays=packed(r, visits=b"\1" * 14000 + b"\x80" * 2000)), "result.visits"),  # sign bits
+        (lambda d, r: d.update(visit_bytes=9), "result.visit_bytes"),
+        (lambda d, r: d.update(visit_bytes=True), "result.visit_bytes"),
+        (lambda d, r: d.update(visit_bytes=d["visit_bytes"] + 1), "result.arrays"),  # planes it does not hold
+        (lambda d, r: d.update(visit_bytes=8, arrays=packed(r, visits=b"\1" * 14000 + b"\x80" * 2000)),
+         "result.visits"),  # the last plane's sign bits
 ]
 
 

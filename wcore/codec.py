@@ -4,15 +4,17 @@ The scalars of ``Result.to_dict()`` as they are, and every table in one field,
 ``arrays``: the Zstandard-compressed (level 4, the frame declaring its size)
 little-endian bytes of ::
 
-    owners int8[2000] | visits int64[2000], byte-planed | W float64 | Q float64 | the method's tables float64
+    owners int8[2000] | visits, byte-planed | W float64 | Q float64 | the method's tables float64
 
 W and Q each agent's in turn (Q row-major, 9 actions a state), the method's own
 tables in :data:`~wcore.job.METHOD_TABLES` order, row-major.  ``states`` (each
 agent's number of states) and ``own`` (the method's table names) say where each
-table lies.  The visits are byte-planed (``layout`` 2): the 2000 lowest bytes
-of the counts, then the 2000 next, up to the highest — the planes of high bytes,
-zeros all, are what Zstandard skips fastest, and the sign is one plane's top
-bits; a result without ``layout`` (written before it) holds them as plain int64.
+table lies.  The visit counts are byte-planed, ``visit_bytes`` planes of them:
+the 2000 lowest bytes of the counts, then the 2000 next, up to the highest byte
+the largest count needs (8 if one is negative: the last plane's top bits are
+the signs) — a third of the bytes to inflate and check for a short job's, and
+half for the paper's; a result without ``visit_bytes`` (written before it)
+holds them as 2000 plain int64.
 Exact, a few KB for the paper's jobs, and checked with a handful of vectorised
 operations: :func:`check_wire` validates the compact form against
 its job without building a Result, so the coordinator stores the bytes it
@@ -49,16 +51,13 @@ from wcore.world import N_ACTIONS, N_FULL_STATES
 
 SCALARS = ("F", "P", "fitness", "delivered", "encounters", "seconds", "steps_per_second", "code_version", "engine",
            "compromise")  # fmt: skip
-FIELDS = frozenset({*SCALARS, "ownership", "states", "own", "arrays", "layout"})
+FIELDS = frozenset({*SCALARS, "ownership", "states", "own", "arrays", "visit_bytes"})
 #: The fields of the form before ``arrays`` (read, never written).
 OLD_FIELDS = frozenset({*SCALARS, "ownership", "owners", "visits", "W", "Q", "tables"})
-OPTIONAL = frozenset({"compromise", "tables", "layout"})
+OPTIONAL = frozenset({"compromise", "tables", "visit_bytes"})
 REQUIRED = FIELDS - OPTIONAL
-#: Agents a result may have, and the bytes of its owners and visits.
+#: Agents a result may have.
 MAX_AGENTS = 64
-_HEAD = N_FULL_STATES * (1 + 8)
-#: The ``layout`` written: visits byte-planed (1, or no ``layout``: plain int64).
-LAYOUT = 2
 
 
 @dataclass(frozen=True)
@@ -101,9 +100,10 @@ def to_wire(result: Result) -> dict[str, Any]:
     d["ownership"] = list(result.ownership)
     d["states"] = [w.size for w in result.W]
     d["own"] = [name for name, _ in result.tables]
-    d["layout"] = LAYOUT
+    visits = result.visits.astype("<i8")
+    d["visit_bytes"] = k = 8 if visits.min() < 0 else max(1, (int(visits.max()).bit_length() + 7) // 8)
     floats = np.concatenate([*result.W, *(q.ravel() for q in result.Q), *(t.ravel() for _, t in result.tables)])
-    planes = np.ascontiguousarray(result.visits.astype("<i8").view(np.uint8).reshape(N_FULL_STATES, 8).T)
+    planes = visits.view(np.uint8).reshape(N_FULL_STATES, 8)[:, :k].T
     raw = b"".join((result.owners.astype("<i1").tobytes(), planes.tobytes(),
                     floats.astype("<f8", copy=False).tobytes()))
     d["arrays"] = _compressor().compress(raw)
@@ -174,11 +174,13 @@ def check_wire(data: Any, job: Job | None = None) -> Tables:
 
 def _tables(layout: _Layout, raw: bytes) -> Tables:
     n = len(layout.states)
-    floats = np.frombuffer(raw, "<f8", layout.n_floats, _HEAD)
+    floats = np.frombuffer(raw, "<f8", layout.n_floats, layout.head)
     pieces = [floats[lo:hi] for lo, hi in layout.spans]
-    if layout.planed:
-        planes = np.frombuffer(raw, np.uint8, 8 * N_FULL_STATES, N_FULL_STATES).reshape(8, N_FULL_STATES)
-        visits = np.ascontiguousarray(planes.T).view("<i8").reshape(N_FULL_STATES)
+    if layout.planes is not None:
+        k = layout.planes
+        counts = np.zeros((N_FULL_STATES, 8), np.uint8)
+        counts[:, :k] = np.frombuffer(raw, np.uint8, k * N_FULL_STATES, N_FULL_STATES).reshape(k, N_FULL_STATES).T
+        visits = counts.view("<i8").reshape(N_FULL_STATES)
     else:
         visits = np.frombuffer(raw, "<i8", N_FULL_STATES, N_FULL_STATES)
     return Tables(np.frombuffer(raw, "<i1", N_FULL_STATES), visits, pieces[:n],
@@ -246,10 +248,10 @@ def _check_fields(data: Any, job: Job | None) -> tuple[dict[str, Any], _Layout, 
             raise JobError("result.states", f"is {states!r:.80}; the job's agents have {expected.states} states")
         if own != expected.own:
             raise JobError("result.own", f"is {own!r:.80}; method {job.training.method} learns {expected.own}")
-    form = d.get("layout", 1)
-    if type(form) is not int or form not in (1, LAYOUT):
-        raise JobError("result.layout", f"must be 1 or {LAYOUT} (visits plain or byte-planed), got {form!r:.40}")
-    layout = _layout(_states(states), _own(own), form == LAYOUT)
+    planes = d.get("visit_bytes")
+    if planes is not None and (type(planes) is not int or not 1 <= planes <= 8):
+        raise JobError("result.visit_bytes", f"must be 1 to 8 (bytes a visit count takes), got {planes!r:.40}")
+    layout = _layout(_states(states), _own(own), planes)
     if len(ownership) != len(states):
         raise JobError("result.ownership", f"has {len(ownership)} shares for a result of {len(states)} agents")
     return d, layout, ownership
@@ -280,9 +282,13 @@ def _check_tables(layout: _Layout, rows: np.ndarray, metas: list[_Meta]) -> list
     owned = compromise + agents.sum(axis=1)
     past = owned + unowned < N_FULL_STATES  # a state owned by none of these: an agent past the last
     compromised = compromise > 0
-    top = rows[:, _HEAD - N_FULL_STATES:_HEAD] if layout.planed else rows[:, N_FULL_STATES + 7:_HEAD:8]
-    negative = (top.view(np.int8) < 0).any(axis=1)  # each count's highest byte (little-endian)
-    finite = np.isfinite(rows[:, _HEAD:].view("<f8"))
+    if layout.planes is None:  # plain int64: each count's highest byte (little-endian) holds its sign
+        negative = (rows[:, N_FULL_STATES + 7:layout.head:8].view(np.int8) < 0).any(axis=1)
+    elif layout.planes == 8:  # the last plane, the highest bytes
+        negative = (rows[:, layout.head - N_FULL_STATES:layout.head].view(np.int8) < 0).any(axis=1)
+    else:  # fewer bytes than an int64's: unsigned counts
+        negative = np.zeros(len(rows), bool)
+    finite = np.isfinite(rows[:, layout.head:].view("<f8"))
     total = np.maximum(owned, 1)  # 0 only where no state is owned: refused
     split, share = 100.0 * agents / total[:, None], 100.0 * compromise / total
     allowed = np.array([job is None or job.training.method in ACTION_METHODS for _, _, job in metas])
@@ -325,16 +331,17 @@ class _Layout:
 
     states: list[int]
     own: list[str]
-    planed: bool  # the visits byte-planed (layout 2), or plain int64
+    planes: int | None  # the visits' byte planes (``visit_bytes``), None for plain int64
     shapes: tuple[tuple[int, int], ...]  # the method's tables'
     spans: tuple[tuple[int, int], ...]  # (start, end) of each W, each Q, each of the method's tables
     ends: tuple[tuple[str, int], ...]  # each table's field and end, for naming a bad value
     n_floats: int
+    head: int  # bytes before the floats: the owners' and the visits'
     size: int  # bytes of the whole, inflated
 
 
 @functools.lru_cache(maxsize=1024)
-def _layout(states: tuple[int, ...], own: tuple[str, ...], planed: bool = True) -> _Layout:
+def _layout(states: tuple[int, ...], own: tuple[str, ...], planes: int | None = None) -> _Layout:
     n = len(states)
     shapes = tuple(table_shape(name, n) for name in own)
     sizes = [*states, *(N_ACTIONS * s for s in states), *(rows * columns for rows, columns in shapes)]
@@ -342,8 +349,9 @@ def _layout(states: tuple[int, ...], own: tuple[str, ...], planed: bool = True) 
              *(f"result.tables.{name}" for name in own)]
     bounds = np.cumsum([0, *sizes]).tolist()
     spans = tuple(zip(bounds[:-1], bounds[1:], strict=True))
-    return _Layout(list(states), list(own), planed, shapes, spans, tuple(zip(names, bounds[1:], strict=True)),
-                   bounds[-1], _HEAD + 8 * bounds[-1])
+    head = N_FULL_STATES * (1 + (8 if planes is None else planes))
+    return _Layout(list(states), list(own), planes, shapes, spans, tuple(zip(names, bounds[1:], strict=True)),
+                   bounds[-1], head, head + 8 * bounds[-1])
 
 
 def _job_layout(job: Job) -> _Layout:
@@ -442,7 +450,7 @@ def _check_old(data: dict[str, Any], job: Job | None) -> Tables:
                         required=names or set())
     own = {name: _inflate(text, f"result.tables.{name}", 8 * math.prod(table_shape(name, n)))
            for name, text in packed.items()}
-    layout = _layout(tuple(w.size for w in W), tuple(own), planed=False)
+    layout = _layout(tuple(w.size for w in W), tuple(own))
     raw = b"".join([*head, *(a.tobytes() for a in (*W, *Q)), *own.values()])
     (error,) = _check_tables(layout, np.frombuffer(raw, np.uint8).reshape(1, -1), [(d, ownership, job)])
     if error is not None:
