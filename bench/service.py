@@ -296,6 +296,39 @@ with multiprocessing.get_context("spawn").Pool(int(sys.argv[3])) as pool:
     pool.map(run_job, jobs, chunksize=1)
 """
 
+#: The jobs split over N processes, each timed from a common start once all have imported and
+#: run one job: the machine's own scaling, without start-up (prints the slowest one's seconds).
+SPLIT = """
+import sys, time, multiprocessing, yaml
+from wcore.sweep import parse_sweep
+from wcore.train import run_job
+def part(jobs, barrier, out):
+    run_job(jobs[0])
+    barrier.wait()
+    started = time.perf_counter()
+    for job in jobs:
+        run_job(job)
+    out.put(time.perf_counter() - started)
+if __name__ == "__main__":
+    config = parse_sweep(yaml.safe_load(open(sys.argv[1])) | {"replicates": int(sys.argv[2])})
+    jobs = [config.job(params, k) for params in config.grid_points() for k in range(config.replicates)]
+    n, ctx = int(sys.argv[3]), multiprocessing.get_context("spawn")
+    barrier, out = ctx.Barrier(n), ctx.Queue()
+    procs = [ctx.Process(target=part, args=(jobs[k::n], barrier, out)) for k in range(n)]
+    for proc in procs:
+        proc.start()
+    print(max(out.get() for _ in procs))
+"""
+
+
+def split(paper: str, processes: int) -> float:
+    """Seconds the slowest of ``processes`` processes takes on its share of the 3-seed grid (:data:`SPLIT`)."""
+    with tempfile.NamedTemporaryFile("w", suffix=".py") as script:
+        script.write(SPLIT)
+        script.flush()
+        return float(subprocess.run([sys.executable, script.name, paper, "3", str(processes)], check=True,
+                                    capture_output=True, text=True, cwd=os.getcwd()).stdout)
+
 
 def run(db: str, workers: int, *overrides: str) -> tuple[float, str]:
     """``wsweep run`` on the paper grid as a whole process: its wall seconds, and where they went
@@ -345,6 +378,9 @@ def startup(workers: int, repeat: int = 3) -> None:
               f"{min(pool_two):.2f} s -> {min(pool_one) / (2 * min(pool_two)):.3f}")
         print(f"startup: 1 worker: {phases1}")
         print(f"startup: 2 workers: {phases2}")
+        one, two = min(split(paper, 1) for _ in range(repeat)), min(split(paper, 2) for _ in range(repeat))
+        print(f"startup: the machine, start-up left out (best of {repeat}): the 375 jobs in one process {one:.2f} s, "
+              f"split over two {two:.2f} s -> {one / (2 * two):.3f}")
 
 
 def main() -> None:
