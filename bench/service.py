@@ -15,10 +15,10 @@
 ``startup``     ``wsweep run`` on the paper grid (one seed a point, N workers) against a bare
                 ``multiprocessing.Pool(N).map(run_job, jobs)`` over the same jobs, both timed
                 as whole processes (numba cache warm); and the shipped 3-seed grid with one
-                worker against two (and a bare Pool(1) against Pool(2): what the machine
-                itself gives two processes); each best of three, with where the best run's
+                worker against two (and a bare Pool(1) against Pool(2)); each best of three, with where the best run's
                 seconds went (when the sweep was submitted, each worker's first lease and
-                last result, the exit).
+                last result, the exit); and last, the machine's own two-process scaling: the
+                3-seed grid's jobs split over two processes, timed once both have started.
 
 ``throughput`` also reports the coordinator's CPU time per result stored (its process
 CPU seconds over the sweep / results), the cost that bounds how many workers one
