@@ -45,7 +45,7 @@ import orjson
 import zstandard
 
 from wcore.job import ACTION_METHODS, COMPROMISE, METHOD_TABLES, TABLE_NAMES, Job, Result, table_shape
-from wcore.scoring import fitness, rates
+from wcore.scoring import fitness, owner_tallies, rates
 from wcore.validate import JobError, as_floats, as_list, as_mapping, check_int, check_name, check_number
 from wcore.world import N_ACTIONS, N_FULL_STATES
 
@@ -272,13 +272,7 @@ def _check_tables(layout: _Layout, rows: np.ndarray, metas: list[_Meta]) -> list
     no job, or a method choosing actions) a compromise; visits that are counts; finite floats; and,
     with a job, the scores (:func:`_check_scores`).  Each row's first fault, or None."""
     n = len(layout.states)
-    owners = rows[:, :N_FULL_STATES]  # as uint8: agent i is i, a compromise 256 + COMPROMISE, unowned 255
-
-    def owning(value: int) -> np.ndarray:  # each row's states owned by ``value`` (a pass over the bytes,
-        return np.add.reduce(owners == value, axis=1, dtype=np.uint16)  # 3x faster than np.bincount's)
-
-    agents = np.stack([owning(i) for i in range(n)], axis=1)
-    compromise, unowned = owning(256 + COMPROMISE), owning(255)
+    agents, compromise, unowned = owner_tallies(rows[:, :N_FULL_STATES], n)
     owned = compromise + agents.sum(axis=1)
     past = owned + unowned < N_FULL_STATES  # a state owned by none of these: an agent past the last
     compromised = compromise > 0
