@@ -1,7 +1,7 @@
 """The compact form of a :class:`~wcore.job.Result`: how results travel and are stored.
 
 The scalars of ``Result.to_dict()`` as they are, and every table in one field,
-``arrays``: the Zstandard-compressed (level 4, the frame declaring its size)
+``arrays``: the Zstandard-compressed (level -1, the frame declaring its size)
 little-endian bytes of ::
 
     owners int8[2000] | visits, byte-planed | W float64 | Q float64 | the method's tables float64
@@ -76,11 +76,12 @@ class Tables:
 _zstd = threading.local()
 
 
-#: Zstandard's level for results: the lowest whose frames of a mostly empty table (a short job's
-#: visits and owners) inflate in a third of level 1's time (5 us, not 14, for a 21 KB 300-step
-#: result) — the coordinator inflates every result, a worker deflates each once, at a cost level 4
-#: barely raises (9 -> 9.5 us; 17 -> 21 us for a paper-size result, inflated in 11 us at either).
-ZSTD_LEVEL = 4
+#: Zstandard's level for results: -1, the first of its fast levels, which deflates and inflates a
+#: result in about half the time of the levels 1-4 (a paper-size result's 11 KB: deflated in 14 µs
+#: against 25-63, inflated in 5 against 11-15; a 300-step one's 7 KB in 5.5 against 9-14, and 3)
+#: for frames 7-12 % larger (5.1 KB against 4.8 for a paper-size result). The coordinator inflates
+#: every result and a worker deflates each once: both sides gain.
+ZSTD_LEVEL = -1
 
 
 def _compressor() -> zstandard.ZstdCompressor:
