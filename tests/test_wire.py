@@ -15,6 +15,7 @@ from wcore.config import job_from_config
 from wcore.train import run_job
 from wcore.validate import JobError
 from wire.protocol import Outcome, ProtocolError, ResultRequest
+from worker.loop import SEND_BUDGET, _sized
 
 
 def deflated(raw: bytes) -> str:
@@ -192,6 +193,20 @@ def test_a_malformed_frame_is_refused_naming_what_is_wrong(frame, error):
     with pytest.raises(ProtocolError) as err:
         ResultRequest.decode(frame)
     assert str(err.value).startswith(error)
+
+
+def test_a_worker_sends_a_result_at_its_framed_size_and_an_unsendable_one_as_an_error(result):
+    wire = codec.to_wire(result)
+    outcome, size = _sized(Outcome("l", 1, result=wire))
+    assert outcome.result is wire
+    assert size == len(ResultRequest("w", (outcome,)).encode()) - len(b'{"v":1,"worker":"w","outcomes":[]}\n')
+    for name, value in (("fitness", float("-inf")), ("F", float("nan"))):
+        outcome, size = _sized(Outcome("l", 1, result={**wire, name: value}))
+        assert outcome.result is None and f"not finite ({name} = {value})" in outcome.error
+    outcome, _ = _sized(Outcome("l", 1, result={**wire, "ownership": [50.0, float("nan")]}))
+    assert "not finite (ownership = [50.0, nan])" in outcome.error
+    outcome, _ = _sized(Outcome("l", 1, result={**wire, "arrays": bytes(SEND_BUDGET)}))
+    assert outcome.result is None and "more than a result message may carry" in outcome.error
 
 
 def old_form(result) -> dict:

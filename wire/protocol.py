@@ -370,11 +370,15 @@ class ResultRequest(Message):
                 "outcomes": [o.fields() if isinstance(o, Outcome) else o for o in self.outcomes]}
 
     def encode(self) -> bytes:
+        """The frame; its JSON written by orjson, a fifth of the standard library's time: a worker
+        has checked its results' numbers finite (orjson writes a NaN as null, which the coordinator
+        refuses naming the field)."""
         fields = self.fields()
         parts = [framed(outcome) for outcome in fields["outcomes"]]
         fields["outcomes"] = [head for head, _ in parts]
         packed = [data for _, data in parts if data is not None]
-        return b"".join((encode(fields), b"\n", *packed)) if packed else encode(fields)
+        head = orjson.dumps({"v": VERSION, **fields})
+        return b"".join((head, b"\n", *packed)) if packed else head
 
     @classmethod
     def decode(cls, raw: bytes | None, what: str | None = None) -> ResultRequest:
@@ -399,6 +403,12 @@ def framed(outcome: Any) -> tuple[Any, bytes | None]:
     if isinstance(result, dict) and isinstance(result.get("arrays"), bytes):
         return {**outcome, "result": {**result, "arrays": len(result["arrays"])}}, result["arrays"]
     return outcome, None
+
+
+def framed_size(outcome: Any) -> int:
+    """The bytes an outcome takes in a result message's frame (its JSON, its arrays)."""
+    head, packed = framed(outcome)
+    return len(orjson.dumps(head)) + len(packed or b"")
 
 
 def _unpack_arrays(outcomes: tuple[Any, ...], packed: memoryview, what: str) -> None:

@@ -21,7 +21,6 @@ Time is injectable for tests (``clock``).
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import os
@@ -77,25 +76,31 @@ EXIT_TIME_LIMIT = 3
 REFUSED = object()
 
 
+#: The numbers of a result that must be finite for it to be scored (the rest are counts and sizes).
+_FLOATS = ("F", "P", "fitness", "seconds", "steps_per_second", "compromise")
+
+
 def _sized(outcome: p.Outcome) -> tuple[p.Outcome, int]:
     """An outcome with its encoded size; a result that no message may carry (too large, or holding
     a number JSON cannot, such as a fitness overflowed to -inf) becomes an error saying why."""
-    head, packed = p.framed(outcome.fields())  # its arrays travel as bytes after the message's JSON
-    try:
-        size = len(json.dumps(head, separators=(",", ":"), allow_nan=False)) + len(packed or b"")
-    except ValueError:
-        bad = ", ".join(f"{name} = {outcome.result[name]}" for name in ("F", "P", "fitness", "seconds",
-                                                                         "steps_per_second")
-                        if not math.isfinite(outcome.result[name]))
-        error = (f"the result holds numbers that are not finite ({bad or 'in its tables'}): "
-                 "the job cannot be scored (are the fitness weights too large?)")
-    else:
-        if size <= SEND_BUDGET:
-            return outcome, size
-        error = (f"the result is {size} bytes encoded, more than a result message may carry "
-                 f"({SEND_BUDGET} bytes); a job this large cannot be stored")
-    outcome = p.Outcome(outcome.lease, outcome.job_id, error=error)
-    return outcome, len(json.dumps(outcome.fields()))
+    if outcome.result is not None:
+        result = outcome.result
+        bad = [f"{name} = {result[name]}" for name in _FLOATS if not math.isfinite(result[name])]
+        if not all(map(math.isfinite, result["ownership"])):
+            bad.append(f"ownership = {result['ownership']}")
+        if bad:
+            return _failed(outcome, f"the result holds numbers that are not finite ({', '.join(bad)}): "
+                                    "the job cannot be scored (are the fitness weights too large?)")
+    size = p.framed_size(outcome.fields())
+    if size <= SEND_BUDGET:
+        return outcome, size
+    return _failed(outcome, f"the result is {size} bytes encoded, more than a result message may carry "
+                            f"({SEND_BUDGET} bytes); a job this large cannot be stored")
+
+
+def _failed(outcome: p.Outcome, error: str) -> tuple[p.Outcome, int]:
+    failed = p.Outcome(outcome.lease, outcome.job_id, error=error)
+    return failed, p.framed_size(failed.fields())
 
 
 def new_worker_id() -> str:
