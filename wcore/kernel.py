@@ -165,11 +165,11 @@ def _reward_row(agent: Agent) -> np.ndarray:
 
 def sense_tables(job: Job) -> tuple[np.ndarray, np.ndarray]:
     """Agent i's W row for full state x is ``w_offset[i] + state_map[i, x]``."""
-    return _sense_tables(tuple(a.senses for a in job.agents))
+    return sense_tables_of(tuple(a.senses for a in job.agents))
 
 
 @functools.lru_cache(maxsize=64)
-def _sense_tables(senses: tuple[tuple[str, ...], ...]) -> tuple[np.ndarray, np.ndarray]:
+def sense_tables_of(senses: tuple[tuple[str, ...], ...]) -> tuple[np.ndarray, np.ndarray]:
     # Cached and shared between jobs (a sweep varies rewards, not senses): the kernel only reads them.
     sizes = [math.prod(SENSES[s] for s in agent) for agent in senses]
     w_offset = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
@@ -234,7 +234,7 @@ def run(job: Job) -> Outcome:
     """Train and test the job's collection under its method with the compiled loop."""
     t = job.training
     delivered, encounters, learnt, method, visits = run_loop(job, t.q_steps, t.w_steps, job.test_steps)
-    bounds = [*agent_tables(job).w_offset.tolist(), learnt.W.size]
+    bounds = [*sense_tables(job)[0].tolist(), learnt.W.size]
     spans = list(zip(bounds[:-1], bounds[1:], strict=True))
     Q_tables = [learnt.Q[N_ACTIONS * lo : N_ACTIONS * hi].reshape(-1, N_ACTIONS) for lo, hi in spans]
     # W=Q's W_i(s) is max_a Q_i(s, a), as the reference's rule says

@@ -30,10 +30,10 @@ def fitness(job: Job, F: float, P: float) -> float:
 def shares(owners: Sequence[int] | np.ndarray, n_agents: int) -> tuple[tuple[float, ...], float]:
     """(each agent's share of the owned states, the compromise share), in percent.
 
-    ``owners`` holds an agent index, :data:`~wcore.job.COMPROMISE` or -1 (not owned) per state.
+    ``owners`` holds an agent index, :data:`~wcore.job.COMPROMISE` (-2) or -1 (not owned) per state.
     """
-    agents, compromise, _ = owner_tallies(np.asarray(owners, dtype=np.int8).view(np.uint8).reshape(1, -1), n_agents)
-    counts, compromised = agents[0].tolist(), int(compromise[0])
+    tally = np.bincount(np.asarray(owners, dtype=np.int64) - COMPROMISE, minlength=n_agents - COMPROMISE)
+    compromised, counts = int(tally[0]), tally[-COMPROMISE:].tolist()  # tally[1]: the states not owned
     total = compromised + sum(counts)
     return tuple(100.0 * c / total for c in counts), 100.0 * compromised / total
 

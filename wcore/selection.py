@@ -50,6 +50,7 @@ import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from wcore import kernel
@@ -81,28 +82,26 @@ class Final:
 
     rows: np.ndarray
     """[agent, x]: the agent's row ``s_i(x)`` of the concatenated tables."""
-    Q_rows: np.ndarray
-    """[row, action]: every agent's Q table, one after the other."""
-    W_rows: np.ndarray
-    """[row]: every agent's W table, one after the other."""
+    Q_tables: tuple[np.ndarray, ...] | list[np.ndarray]
+    """Each agent's Q table, [state, action]."""
+    W_tables: tuple[np.ndarray, ...] | list[np.ndarray]
+    """Each agent's W table, [state]."""
     tables: dict[str, np.ndarray]
     """The method's own tables (``wcore.job.table_shape``)."""
 
     @classmethod
     def of(cls, job: Job, outcome: Outcome) -> Final:
-        w_offset, state_map = kernel.sense_tables(job)
-        return cls(w_offset[:, None] + state_map, np.concatenate(outcome.Q), np.concatenate(outcome.W),
-                   outcome.tables)
+        return cls(_rows(tuple(a.senses for a in job.agents)), outcome.Q, outcome.W, outcome.tables)
 
     @functools.cached_property
     def Q(self) -> np.ndarray:
         """[agent, x, action]: ``Q_i(s_i(x), a)``."""
-        return self.Q_rows[self.rows]
+        return np.concatenate(self.Q_tables)[self.rows]
 
     @functools.cached_property
     def W(self) -> np.ndarray:
         """[agent, x]: ``W_i(s_i(x))``."""
-        return self.W_rows[self.rows]
+        return np.concatenate(self.W_tables)[self.rows]
 
     @property
     def suggested(self) -> np.ndarray:
@@ -120,17 +119,28 @@ class Final:
         return np.where(match.any(axis=0), np.argmax(match, axis=0), COMPROMISE)
 
 
-def first_max_agent(values: np.ndarray) -> np.ndarray:
-    """For each x, the agent with the largest ``values[agent, x]``, ties to the lowest agent.
+@functools.lru_cache(maxsize=64)
+def _rows(senses: tuple[tuple[str, ...], ...]) -> np.ndarray:
+    """[agent, x]: the agent's row of the concatenated tables in full state x (cached and shared
+    between jobs, read-only: a sweep varies rewards, not senses)."""
+    w_offset, state_map = kernel.sense_tables_of(senses)
+    rows = w_offset[:, None] + state_map
+    rows.flags.writeable = False
+    return rows
 
-    ``np.argmax(values, axis=0)`` for finite values, a row at a time (argmax across the rows
-    of a C-ordered array strides through memory, 4-5 times slower for a few agents).
-    """
-    best, owner = values[0], np.zeros(values.shape[1], dtype=np.int64)
-    for i in range(1, len(values)):
-        better = values[i] > best
-        owner[better] = i
-        best = np.where(better, values[i], best)
+
+@numba.njit(cache=True)
+def first_max_agent(values: np.ndarray) -> np.ndarray:
+    """For each x, the agent with the largest ``values[agent, x]``, ties to the lowest agent
+    (``np.argmax(values, axis=0)`` for finite values; compiled: numpy's passes over the rows took
+    12-15 µs of a short job's ~200 for a few agents, this takes 1-2)."""
+    n_agents, n = values.shape
+    owner = np.zeros(n, dtype=np.int64)
+    for x in range(n):
+        best = values[0, x]
+        for i in range(1, n_agents):
+            if values[i, x] > best:
+                best, owner[x] = values[i, x], i
     return owner
 
 
