@@ -107,6 +107,10 @@ class Agent:
     """The reward when none of its events fired."""
 
     def validate(self, path: str) -> None:
+        """Raises JobError naming ``path`` unless the agent is well formed; an agent that passed once
+        is not checked again (it is immutable: a job built from parsed agents checks each once)."""
+        if "_valid" in self.__dict__:
+            return
         if not isinstance(self.name, str) or not self.name.strip():
             raise JobError(f"{path}.name", f"must be a non-empty string, got {self.name!r}")
         if not isinstance(self.senses, tuple) or not self.senses:
@@ -125,6 +129,7 @@ class Agent:
             seen.add(event)
             check_number(f"{path}.rewards.{event}", reward)
         check_number(f"{path}.else", self.else_reward)
+        self.__dict__["_valid"] = True
 
     @functools.cached_property
     def n_states(self) -> int:

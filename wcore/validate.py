@@ -8,6 +8,7 @@ cut short where it could be large.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any
 
@@ -103,6 +104,25 @@ def as_ints(path: str, values: Any, lo: int = 0) -> tuple[int, ...]:
 
 
 def from_fields(cls: type, data: Any, path: str) -> Any:
-    """A flat dataclass built from a mapping, refusing unknown keys."""
-    allowed = {f.name for f in dataclasses.fields(cls)}
-    return cls(**as_mapping(data, path, allowed))
+    """A flat frozen dataclass built from a mapping, refusing unknown keys.
+
+    One built from the same keys and values, each of the same type (1, 1.0 and true are three
+    values here), is the same value: the last 256 are kept, so a worker builds its sweep's world,
+    training and fitness once, not once a job.
+    """
+    if isinstance(data, dict) and all(type(v) in _SCALARS for v in data.values()):
+        return _built(cls, tuple((k, type(v), v) for k, v in data.items()), path)
+    return cls(**as_mapping(data, path, _field_names(cls)))
+
+
+_SCALARS = frozenset({str, int, float, bool, type(None)})
+
+
+@functools.lru_cache(maxsize=256)
+def _built(cls: type, items: tuple[tuple[Any, type, Any], ...], path: str) -> Any:
+    return cls(**as_mapping({k: v for k, _, v in items}, path, _field_names(cls)))
+
+
+@functools.cache
+def _field_names(cls: type) -> frozenset[str]:
+    return frozenset(f.name for f in dataclasses.fields(cls))
