@@ -131,9 +131,10 @@ def test_steering_refuses_what_cannot_be_done_naming_the_sweep(cluster):
 
 def test_a_tiny_sweep_behind_a_huge_one_is_not_starved(cluster):
     """Running sweeps share the workers round robin (Store.lease): two jobs submitted after
-    three hundred are done long before those three hundred."""
+    1200 are done long before those 1200 (a worker sends its results in messages of up to half
+    a lease, 128 here: the tiny sweep's two come in the first messages)."""
     cluster.start_coordinator()
-    huge = cluster.submit(tiny_grid(name="huge", grid={"rewards.r1": [round(0.001 * k, 3) for k in range(1, 301)]}))
+    huge = cluster.submit(tiny_grid(name="huge", grid={"rewards.r1": [round(0.001 * k, 3) for k in range(1, 1201)]}))
     tiny = cluster.submit(tiny_grid(name="tiny", grid={"rewards.r1": [0.3, 0.7]}))
     cluster.start_worker()
     cluster.wait_done(tiny, 60)
@@ -141,7 +142,7 @@ def test_a_tiny_sweep_behind_a_huge_one_is_not_starved(cluster):
     with Store(cluster.db, readonly=True) as store:  # when each result was stored, not when we looked
         tiny_end = max(row["stored"] for row in store.jobs_with_results(tiny))
         before = sum(row["stored"] <= tiny_end for row in store.jobs_with_results(huge))
-    assert before < 100, f"the huge sweep had {before} of 300 jobs done when the tiny one ended"
+    assert before < 400, f"the huge sweep had {before} of 1200 jobs done when the tiny one ended"
     assert_each_done_job_exact(cluster.db, tiny)
 
 

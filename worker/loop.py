@@ -6,15 +6,20 @@ coordinator acknowledges them (after storing them), and re-sent until then.
 If the worker dies, its liveliness token vanishes and its leases go back to
 the queue.
 
-Two threads share the work so that the computing never waits on the network:
+Three threads share the work so that the computing never waits on the network:
 
 - the main thread calls :meth:`Worker.step` repeatedly: take the next leased
   job, run it, hand over its outcome — until the worker is told to stop,
   reaches ``max_jobs``, or has been idle ``idle_exit`` seconds;
-- the *courier* thread (:meth:`Worker.courier_step`, repeatedly) does all the
-  talking: it sends outcomes until acknowledged, keeps one batch of leases in
-  hand ahead of the job running, and renews the leases it holds.  The kernel
-  releases the GIL, so it talks while a job runs.
+- the *sender* thread (:meth:`Worker.send_step`, repeatedly) sends outcomes
+  until acknowledged;
+- the *leaser* thread (:meth:`Worker.lease_step`, repeatedly) keeps a batch of
+  leases in hand ahead of the job running, renews the leases held, and gives
+  up on a job past its time limit.  It does not wait for a result message's
+  acknowledgement to lease: while the coordinator stores a batch of results, the
+  next jobs are already on their way.
+
+The kernel releases the GIL, so they talk while a job runs.
 
 Time is injectable for tests (``clock``).
 """
@@ -139,13 +144,15 @@ class Worker:
         self.stats = Stats()
         self.stopping = threading.Event()
         self.done = threading.Event()  # the main thread has stopped computing
-        # Shared between the threads, under self.cond:
-        self.cond = threading.Condition()
+        # Shared between the threads, under one lock; each thread waits on a condition of its own
+        # and is woken only when it has something to do (not after every job):
+        self.cond = threading.Condition()  # the main thread waits for a lease
+        self.to_send = threading.Condition(self.cond)  # the sender waits for outcomes due
+        self.to_lease = threading.Condition(self.cond)  # the leaser waits for the need of jobs
         self.ready: deque[p.Grant] = deque()  # leased, not started
         self.running: p.Grant | None = None
         self.deadline: float | None = None  # when the running job passes its time limit
         self.outbox: list[tuple[p.Outcome, int]] = []  # outcomes not yet acknowledged, with their sizes
-        self.wanted = True  # the main thread is waiting for work
         self._idle_since = clock()
         self._next_poll = 0.0
         self._next_send = 0.0
@@ -161,8 +168,10 @@ class Worker:
         """Serve until stopped; then hand back unstarted leases and send what is pending."""
         token = self.session.liveliness().declare_token(p.worker_key(self.id))
         wake = self.session.declare_subscriber(p.KEY_WAKE, lambda _sample: self._wake())
-        courier = threading.Thread(target=self._courier, name="courier", daemon=True)
-        courier.start()
+        talkers = [threading.Thread(target=self._talk, args=(step,), name=name, daemon=True)
+                   for name, step in (("sender", self.send_step), ("leaser", self.lease_step))]
+        for talker in talkers:
+            talker.start()
         try:
             while self.step():
                 pass
@@ -170,7 +179,9 @@ class Worker:
             self._give_up_at = self.clock() + GIVE_UP_SECONDS
             self.done.set()
             self._wake()
-            courier.join()
+            for talker in talkers:
+                talker.join()
+            self._hand_back()
             wake.undeclare()
             token.undeclare()
         return self.stats
@@ -183,7 +194,8 @@ class Worker:
     def _wake(self) -> None:
         with self.cond:
             self._next_poll = 0.0
-            self.cond.notify_all()
+            for condition in (self.cond, self.to_send, self.to_lease):
+                condition.notify_all()
 
     # -- the main thread: compute ---------------------------------------------------
 
@@ -193,15 +205,14 @@ class Worker:
             return False
         with self.cond:
             if not self.ready:
-                self.wanted = True
-                self.cond.notify_all()
+                self.to_lease.notify()
                 self.cond.wait(IDLE_WAIT)
             if not self.ready or self.stopping.is_set():
                 idle = self.clock() - self._idle_since
                 return self.idle_exit is None or idle < self.idle_exit or bool(self.outbox)
             self.running = self.ready.popleft()
-            self.wanted = not self.ready
-            self.cond.notify_all()
+            if self._need_jobs(self.clock()):
+                self.to_lease.notify()
         outcome = _sized(self._execute(self.running))
         with self.cond:
             self.running, self.deadline = None, None
@@ -209,16 +220,16 @@ class Worker:
                 self._outbox_since = self.clock()
             self.outbox.append(outcome)
             self._idle_since = self.clock()
-            self.cond.notify_all()
+            if self._send_due(self._idle_since):
+                self.to_send.notify()
         return True
 
     def _execute(self, grant: p.Grant) -> p.Outcome:
         started = time.perf_counter()
         try:
             job = Job.from_dict(grant.job)
-            with self.cond:
+            with self.cond:  # the leaser sees it within POLL_SECONDS (a limit is at least a second)
                 self.deadline = self.clock() + job.time_limit
-                self.cond.notify_all()
             result = self.run_job(job)
             outcome = p.Outcome(grant.lease, grant.job_id, result=codec.to_wire(result))
             self.stats.done += 1
@@ -230,32 +241,49 @@ class Worker:
         self.stats.job_seconds += time.perf_counter() - started
         return outcome
 
-    # -- the courier thread: talk -----------------------------------------------------
+    # -- the sender and leaser threads: talk ----------------------------------------------
 
-    def _courier(self) -> None:
+    def _talk(self, step: Callable[[], bool]) -> None:
         while True:
             try:
-                if not self.courier_step():
+                if not step():
                     break
             except Exception:  # a bug or a Zenoh fault: log it, keep the outbox, carry on
-                log.error("courier: %s", traceback.format_exc())
+                log.error("%s: %s", threading.current_thread().name, traceback.format_exc())
                 time.sleep(POLL_SECONDS)
-        self._hand_back()
 
-    def courier_step(self) -> bool:
-        """Send outcomes, lease ahead, renew; returns False once the main thread is done
-        and nothing is left to send."""
+    def _finished(self, now: float) -> bool:
+        """(Under self.cond.) The main thread is done and nothing is left to send, or it is too late to."""
+        return self.done.is_set() and (not self.outbox or now > self._give_up_at)
+
+    def send_step(self) -> bool:
+        """Send the outcomes that are due; returns False once the worker is finished."""
+        with self.cond:
+            batch = self._next_batch() if self._send_due(self.clock()) else []
+        if batch:
+            self._send(batch)
+        with self.cond:
+            now = self.clock()
+            if self._finished(now):
+                return False
+            if not self._send_due(now):
+                deadlines = [now + POLL_SECONDS]
+                if self.outbox:
+                    deadlines.append(max(self._next_send, self._outbox_since + self.batch_seconds / 2))
+                self.to_send.wait(max(0.0, min(deadlines) - now))
+        return True
+
+    def lease_step(self) -> bool:
+        """Lease ahead, renew, watch the running job's time limit; returns False once the worker is
+        finished (leases are renewed until their outcomes are acknowledged)."""
         now = self.clock()
         with self.cond:
             overdue = self.running is not None and self.deadline is not None and now > self.deadline
         if overdue:
             self._give_up_on_running()
         with self.cond:
-            outbox = self._next_batch() if self._send_due(now) else []
             need_jobs = self._need_jobs(now)
             renew = self._held_leases()
-        if outbox:
-            self._send(outbox)
         if need_jobs:
             self._lease()
         if renew and now >= self._next_renew:
@@ -266,23 +294,21 @@ class Worker:
             self._next_renew = now + self.lease_seconds / RENEWALS_PER_LEASE
         with self.cond:
             now = self.clock()
-            if self.done.is_set() and (not self.outbox or now > self._give_up_at):
+            if self._finished(now):
                 return False
-            if self._send_due(now) or self._need_jobs(now):
-                return True
-            deadlines = [self._next_renew if renew else now + POLL_SECONDS, now + POLL_SECONDS]
-            if self.outbox:
-                deadlines.append(max(self._next_send, self._outbox_since + self.batch_seconds / 2))
-            if not self.ready:
-                deadlines.append(self._next_poll)
-            if self.deadline is not None:
-                deadlines.append(self.deadline)
-            self.cond.wait(max(0.0, min(deadlines) - self.clock()))
+            if not self._need_jobs(now):
+                deadlines = [self._next_renew if renew else now + POLL_SECONDS, now + POLL_SECONDS]
+                if not self.ready:
+                    deadlines.append(self._next_poll)
+                if self.deadline is not None:
+                    deadlines.append(self.deadline)
+                self.to_lease.wait(max(0.0, min(deadlines) - now))
         return True
 
     def _give_up_on_running(self) -> None:
-        """The running job passed its time limit: report it as a failed attempt, hand back what is not
-        started, send what waits, and end this process (its pool starts a fresh one)."""
+        """The running job passed its time limit: report it as a failed attempt, let the sender send
+        what waits, hand back what is not started, and end this process (its pool starts a fresh
+        one)."""
         with self.cond:
             grant = self.running
             if grant is None:
@@ -290,17 +316,17 @@ class Worker:
             outcome = p.Outcome(grant.lease, grant.job_id, error=(
                 f"the job passed its time limit (training.time_limit, {Job.from_dict(grant.job).time_limit:.0f} s) "
                 "and was stopped: its worker process was replaced"))
+            if not self.outbox:
+                self._outbox_since = self.clock()
             self.outbox.append(_sized(outcome))
             self.running = self.deadline = None
+            self._give_up_at = self.clock() + GIVE_UP_SECONDS
+            self.done.set()  # no more leases; the sender sends at once
+            self.to_send.notify()
         log.error("job %d passed its time limit; stopping this worker process", grant.job_id)
-        self.done.set()  # the courier no longer leases
-        give_up = self.clock() + GIVE_UP_SECONDS
-        while self.outbox and self.clock() < give_up:
-            with self.cond:
-                batch = self._next_batch()
-            self._send(batch)
-            if self.outbox:
-                time.sleep(0.2)
+        with self.cond:
+            while self.outbox and self.clock() < self._give_up_at:
+                self.to_lease.wait(0.2)
         self._hand_back()
         logging.shutdown()
         os._exit(EXIT_TIME_LIMIT)
@@ -350,7 +376,7 @@ class Worker:
 
     def _query(self, key: str, request: p.Message, reply_type: type[p.Message]) -> Any:
         """One request to the coordinator: its decoded reply; None if none came (coordinator away),
-        it was refused, or it was malformed (the courier survives any reply); :data:`REFUSED` if it
+        it was refused, or it was malformed (the talking threads survive any reply); :data:`REFUSED` if it
         was refused for good (the same request would be refused again)."""
         answer = p.ask(self.session, key, request.encode(), QUERY_TIMEOUT)
         if answer is None:
@@ -386,7 +412,7 @@ class Worker:
             self.ready.extend(reply.grants)
             if not reply.grants:
                 self._next_poll = self.clock() + reply.retry_after
-            self.cond.notify_all()
+            self.cond.notify()
 
     def _send(self, batch: list[p.Outcome]) -> None:
         reply = self._query(p.KEY_RESULT, p.ResultRequest(self.id, tuple(batch)), p.ResultReply)
@@ -394,6 +420,7 @@ class Worker:
             if reply is REFUSED:  # for good: sending it again would change nothing; its leases will lapse
                 log.error("dropping %d outcome(s) the coordinator refused", len(batch))
                 del self.outbox[: len(batch)]
+                self.to_lease.notify()  # it may be waiting for the outbox to empty
                 return
             if reply is None:
                 self._send_failures += 1
@@ -403,6 +430,7 @@ class Worker:
             for ack in reply.acks:
                 self.stats.acks[ack.status.value] = self.stats.acks.get(ack.status.value, 0) + 1
             del self.outbox[: len(batch)]
+            self.to_lease.notify()  # it may be waiting for the outbox to empty
 
     def _renew(self, leases: list[str]) -> None:
         """Renew every lease held, MAX_BATCH a message; drop the unstarted jobs of leases lost."""
