@@ -61,7 +61,7 @@ VERSION = 1
 #: Largest request the coordinator reads; larger ones are rejected unread.
 MAX_REQUEST_BYTES = 8 * 1024 * 1024
 #: Most leases one request may ask for, and most outcomes one result message may carry.
-MAX_BATCH = 64
+MAX_BATCH = 256
 #: Longest worker id, lease id or error text accepted.
 MAX_ID = 128
 MAX_ERROR_TEXT = 16 * 1024
