@@ -188,7 +188,8 @@ class NewJob:
     point: int
     replicate: int
     params: dict[str, Any]
-    spec: dict[str, Any]
+    spec: str
+    """Its job's spec as JSON text (``SweepConfig.spec_text``)."""
     generation: int | None = None
 
 
@@ -582,7 +583,7 @@ class Store:
             " VALUES (?,?,?,?,?,?,?,?,?)",
             (
                 # params as json.dumps writes them: the GA and study drivers find points by that text
-                (sweep_id, j.generation, j.point, j.replicate, json.dumps(j.params), codec.dumps(j.spec),
+                (sweep_id, j.generation, j.point, j.replicate, json.dumps(j.params), j.spec,
                  JobState.QUEUED, max_attempts, now)
                 for j in jobs
             ),

@@ -5,6 +5,7 @@ import json
 
 import pytest
 
+from wcore import codec
 from wcore.sweep import parse_sweep
 
 AGENTS = [
@@ -37,6 +38,7 @@ def test_every_jobs_spec_is_the_job_built_whole(data):
             for replicate in range(config.replicates):
                 spec = config.spec(params, replicate)
                 assert json.dumps(spec) == json.dumps(config.job(params, replicate).to_dict()), params
+                assert config.spec_text(params, replicate) == codec.dumps(spec), params
 
 
 @pytest.mark.parametrize("data", CONFIGS.values(), ids=CONFIGS)

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from wcore.codec import dumps
 from wcore.config import (
     DEFAULT_REWARDS,
     JOB_KEYS,
@@ -100,18 +101,23 @@ class SweepConfig:
         jobs at tens of thousands a second.
         """
         pieces = self._pieces
-        by_section: dict[str, list[tuple[str, Any]]] = {}
-        for path, value in params.items():
-            by_section.setdefault(path.split(".", 1)[0], []).append((path, value))
-        rewards = dict(pieces.rewards)
-        for path, value in by_section.get("rewards", ()):
-            check_number(path, value)
-            rewards[path.removeprefix("rewards.")] = value
-        spec = {section: pieces.section(section, by_section.get(section, []))
-                for section in ("world", "training", "fitness")}
-        spec["agents"] = pieces.agent_list(rewards)
-        spec["seed"] = job_seed(self.seed, replicate)
-        return {key: spec[key] for key in ("world", "agents", "training", "fitness", "seed")}
+        by_section, rewards = pieces.split(params)
+        return {"world": pieces.section("world", by_section.get("world", [])),
+                "agents": pieces.agent_list(rewards),
+                "training": pieces.section("training", by_section.get("training", [])),
+                "fitness": pieces.section("fitness", by_section.get("fitness", [])),
+                "seed": job_seed(self.seed, replicate)}
+
+    def spec_text(self, params: dict[str, Any], replicate: int) -> str:
+        """``codec.dumps(self.spec(params, replicate))`` — the spec as the store keeps it and a lease
+        carries it — written from the texts of its pieces, each section's made once."""
+        pieces = self._pieces
+        by_section, rewards = pieces.split(params)
+        world, training, fitness = (pieces.section_text(section, by_section.get(section, []))
+                                    for section in ("world", "training", "fitness"))
+        agents = ",".join(pieces.agent_texts(rewards))
+        return (f'{{"world":{world},"agents":[{agents}],"training":{training},"fitness":{fitness},'
+                f'"seed":{job_seed(self.seed, replicate)}}}')
 
     @functools.cached_property
     def _pieces(self) -> _Pieces:
@@ -164,15 +170,38 @@ class _Pieces:
                                   if isinstance(value, str)}, a.get("else"))
                        for k, a in enumerate(agents)]  # (validated agent, {event: parameter}, else's parameter)
         self.rewards = {**DEFAULT_REWARDS, **config.base.get("rewards", {})}
-        self.sections: dict[tuple[str, str], dict[str, Any]] = {}
+        # the texts of the agents a point cannot change (None for the others)
+        self.fixed = [None if named or isinstance(else_name, str) else dumps(agent)
+                      for agent, named, else_name in self.agents]
+        self.sections: dict[tuple[str, str], tuple[dict[str, Any], str]] = {}
+
+    def split(self, params: dict[str, Any]) -> tuple[dict[str, list[tuple[str, Any]]], dict[str, Any]]:
+        """A point's values by section, (path, value) in order; and every reward parameter's value at
+        it (those it sets checked as numbers)."""
+        by_section: dict[str, list[tuple[str, Any]]] = {}
+        for path, value in params.items():
+            by_section.setdefault(path.split(".", 1)[0], []).append((path, value))
+        rewards = dict(self.rewards)
+        for path, value in by_section.get("rewards", ()):
+            check_number(path, value)
+            rewards[path.removeprefix("rewards.")] = value
+        return by_section, rewards
 
     def section(self, section: str, items: list[tuple[str, Any]]) -> dict[str, Any]:
         """The section of a job whose point sets ``items`` (path, value) there."""
+        return self._section(section, items)[0]
+
+    def section_text(self, section: str, items: list[tuple[str, Any]]) -> str:
+        """:meth:`section` as JSON text (``codec.dumps``)."""
+        return self._section(section, items)[1]
+
+    def _section(self, section: str, items: list[tuple[str, Any]]) -> tuple[dict[str, Any], str]:
         key = (section, repr(items))
         if key not in self.sections:
             if len(self.sections) >= MAX_PIECES:
                 self.sections.clear()
-            self.sections[key] = self.config.job(dict(items), 0).to_dict()[section]
+            built = self.config.job(dict(items), 0).to_dict()[section]
+            self.sections[key] = built, dumps(built)
         return self.sections[key]
 
     def agent_list(self, rewards: dict[str, Any]) -> list[dict[str, Any]]:
@@ -185,6 +214,11 @@ class _Pieces:
                     agent["else"] = rewards[else_name]
             agents.append(agent)
         return agents
+
+    def agent_texts(self, rewards: dict[str, Any]) -> list[str]:
+        """:meth:`agent_list` as JSON texts, those of agents without reward parameters made once."""
+        return [text if text is not None else dumps(agent)
+                for agent, text in zip(self.agent_list(rewards), self.fixed, strict=True)]
 
 
 #: Sections a sweep keeps (a grid's chunk of 1000 points needs at most 1000).
