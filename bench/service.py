@@ -2,7 +2,7 @@
 
 ``efficiency``  the paper grid (125 jobs) with N workers: wall time from the first
                 lease to the last stored result against (sum of job times) / N.
-``throughput``  a grid of 12 000 tiny jobs (300 steps each) through coordinator,
+``throughput``  a 24 x 25 x 20 grid of tiny jobs (12 000 of 300 steps) through coordinator,
                 workers and store: jobs per second, end to end, and the workers' CPU a job.
 ``memory``      the coordinator's resident memory idle, before and after a 1 000 000-job
                 grid is submitted, and while it is being leased (with ``--whole``, until
@@ -120,11 +120,14 @@ def efficiency(workers: int) -> None:
     with_cluster(workers, run)
 
 
-def throughput(workers: int, points: int = 12000) -> None:
+#: The throughput part's grid: 24 x 25 x 20 = 12 000 points over the rewards the paper's grid varies.
+THROUGHPUT_GRID = {"rewards.r1": 24, "rewards.r3": 25, "rewards.r5": 20}
+
+
+def throughput(workers: int) -> None:
     def run(cluster: LocalCluster) -> None:
-        values = [round(0.1 + 0.9 * k / (points - 1), 9) for k in range(points)]
-        config = tiny_grid(training={"q_steps": 100, "w_steps": 100, "test_steps": 100},
-                           grid={"rewards.r1": values})
+        grid = {gene: [round(0.1 + 0.9 * k / (n - 1), 9) for k in range(n)] for gene, n in THROUGHPUT_GRID.items()}
+        config = tiny_grid(training={"q_steps": 100, "w_steps": 100, "test_steps": 100}, grid=grid)
         cpu_before = cpu_seconds(cluster.coordinator.pid)
         workers_before = sum(map(tree_cpu_seconds, cluster.workers))
         sweep_id = cluster.submit(config)
