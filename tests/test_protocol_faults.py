@@ -35,6 +35,39 @@ KEYS = (p.KEY_LEASE, p.KEY_RENEW, p.KEY_RESULT, p.KEY_RELEASE, p.KEY_SUBMIT, p.K
 AGENT_STATES = (20, 10, 10)
 
 
+@pytest.mark.parametrize(
+    ("raw", "read"),
+    [
+        (b'{"v":1,"a":{"b":[{"c":1}]},"d":"x"}', {"a": {"b": [{"c": 1}]}, "d": "x"}),
+        (b'{"v":1,"error":"Traceback: ValueError: bad","k":{"t":"12:30"}}',  # colons in strings
+         {"error": "Traceback: ValueError: bad", "k": {"t": "12:30"}}),
+        # an escaped colon, which is no colon byte
+        (b'{"v": 1, "s": "\\u003a", "n": [1, 2.5, null, true]}', {"s": ":", "n": [1, 2.5, None, True]}),
+        (b'{"v":1,"big":123456789012345678901234567890}', {"big": 1.2345678901234568e29}),
+    ],
+)
+def test_a_message_reads_as_the_standard_library_reads_it(raw, read):
+    assert p.decode(raw, "m") == read
+
+
+def test_a_result_reply_round_trips_whatever_its_texts_hold():
+    reply = p.ResultReply((p.AckItem(1, p.Ack.STORED), p.AckItem(None, p.Ack.REJECTED, "bad: \ud800")))
+    assert p.ResultReply.decode(reply.encode()) == reply
+
+
+@pytest.mark.parametrize(
+    "raw",
+    [
+        b'{"v":1,"a":[{"b":1,"b":2}]}',  # twice, deep down
+        b'{"v":1,"a":{"x":"1:2","y":1,"y":1}}',  # twice, beside a colon in a string that evens the count
+        b'{"v":1,"a":1,"v":1}',
+    ],
+)
+def test_a_key_given_twice_anywhere_is_refused(raw):
+    with pytest.raises(p.ProtocolError, match="given twice"):
+        p.decode(raw, "m")
+
+
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
     c = Cluster(tmp_path_factory.mktemp("protocol_faults"))
