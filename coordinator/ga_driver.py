@@ -104,7 +104,7 @@ def _insert_generation(store: Store, config: SweepConfig, sweep_id: int, g: int,
             known[key] = next_point
             next_point += 1
             new_jobs += [
-                NewJob(known[key], k, params, config.spec_text(params, k), generation=g)
+                NewJob(known[key], k, config.params_text(params), config.spec_text(params, k), generation=g)
                 for k in range(config.replicates)
             ]
         points.append(known[key])

@@ -62,7 +62,7 @@ def _queue_chunk(store: Store, config: SweepConfig, sweep_id: int, first: int, n
     store.insert_jobs(
         sweep_id,
         (
-            NewJob(first + k, replicate, params, config.spec_text(params, replicate))
+            NewJob(first + k, replicate, config.params_text(params), config.spec_text(params, replicate))
             for k, params in enumerate(points)
             for replicate in range(config.replicates)
         ),
@@ -88,7 +88,7 @@ def extend(store: Store, sweep: Any, config: SweepConfig, now: float) -> tuple[i
         have = {(points[job], replicate) for job, _, replicate, _ in kept}
         store.insert_jobs(
             sweep["id"],
-            (NewJob(k, replicate, params, config.spec_text(params, replicate))
+            (NewJob(k, replicate, config.params_text(params), config.spec_text(params, replicate))
              for k, params in enumerate(config.grid_points()) for replicate in range(config.replicates)
              if (k, replicate) not in have),
             config.retries + 1,

@@ -122,7 +122,7 @@ def _insert_batch(store: Store, config: SweepConfig, sweep_id: int, batch: int, 
         key = json.dumps(params)
         if key not in known:
             known[key] = len(known)
-            new_jobs += [NewJob(known[key], k, params, config.spec_text(params, k))
+            new_jobs += [NewJob(known[key], k, config.params_text(params), config.spec_text(params, k))
                          for k in range(config.replicates)]
         points.append(known[key])
     store.insert_trials(sweep_id, batch, first, [list(genome) for genome in genomes], points)

@@ -187,7 +187,9 @@ class Lease:
 class NewJob:
     point: int
     replicate: int
-    params: dict[str, Any]
+    params: str
+    """Its point's values as ``json.dumps`` writes them (``SweepConfig.params_text``): the GA and study
+    drivers find points by that text."""
     spec: str
     """Its job's spec as JSON text (``SweepConfig.spec_text``)."""
     generation: int | None = None
@@ -582,8 +584,7 @@ class Store:
             "INSERT INTO jobs (sweep_id, generation, point, replicate, params, spec, state, max_attempts, updated)"
             " VALUES (?,?,?,?,?,?,?,?,?)",
             (
-                # params as json.dumps writes them: the GA and study drivers find points by that text
-                (sweep_id, j.generation, j.point, j.replicate, json.dumps(j.params), j.spec,
+                (sweep_id, j.generation, j.point, j.replicate, j.params, j.spec,
                  JobState.QUEUED, max_attempts, now)
                 for j in jobs
             ),

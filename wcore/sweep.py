@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import functools
 import itertools
+import json
 import math
 import re
 from collections.abc import Iterator
@@ -119,6 +120,10 @@ class SweepConfig:
         return (f'{{"world":{world},"agents":[{agents}],"training":{training},"fitness":{fitness},'
                 f'"seed":{job_seed(self.seed, replicate)}}}')
 
+    def params_text(self, params: dict[str, Any]) -> str:
+        """``json.dumps(params)``, each (path, value) item's text made once."""
+        return "{" + ", ".join(map(self._pieces.item_text, params.items())) + "}"
+
     @functools.cached_property
     def _pieces(self) -> _Pieces:
         return _Pieces(self)
@@ -174,6 +179,7 @@ class _Pieces:
         self.fixed = [None if named or isinstance(else_name, str) else dumps(agent)
                       for agent, named, else_name in self.agents]
         self.sections: dict[tuple[str, str], tuple[dict[str, Any], str]] = {}
+        self.items: dict[tuple[str, str], str] = {}  # (path, repr of a value) -> the item's text in params
 
     def split(self, params: dict[str, Any]) -> tuple[dict[str, list[tuple[str, Any]]], dict[str, Any]]:
         """A point's values by section, (path, value) in order; and every reward parameter's value at
@@ -186,6 +192,19 @@ class _Pieces:
             check_number(path, value)
             rewards[path.removeprefix("rewards.")] = value
         return by_section, rewards
+
+    def item_text(self, item: tuple[str, Any]) -> str:
+        """``json.dumps(dict([item]))`` without its braces, kept by the value's ``repr`` (which tells 1
+        from 1.0 and 0.0 from -0.0)."""
+        if type(item[1]) not in (float, int, str, bool):  # a list, say: not kept
+            return json.dumps(dict([item]))[1:-1]
+        key = (item[0], repr(item[1]))
+        text = self.items.get(key)
+        if text is None:
+            if len(self.items) >= MAX_PIECES:
+                self.items.clear()
+            text = self.items[key] = json.dumps(dict([item]))[1:-1]
+        return text
 
     def section(self, section: str, items: list[tuple[str, Any]]) -> dict[str, Any]:
         """The section of a job whose point sets ``items`` (path, value) there."""
