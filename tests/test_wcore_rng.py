@@ -13,6 +13,17 @@ def test_kernel_stream_equals_numpy_random_raw(seed):
     assert [int(next_u64(state)) for _ in range(1000)] == [int(v) for v in expected]
 
 
+def test_the_compiled_seeding_gives_numpys_state_for_every_seed():
+    rng = np.random.default_rng(8)
+    seeds = [0, 1, 2**31, 2**32 - 1, 2**32, 2**32 + 1, 2**63 - 1, 2**64 - 1]
+    seeds += [int(v) >> int(k) for v, k in zip(rng.integers(0, 2**63, 2000), rng.integers(0, 63, 2000))]
+    for seed in seeds:
+        assert initial_state(seed).tolist() == np.random.SFC64(seed).state["state"]["state"].tolist(), seed
+    for bad in (-1, 2**64, 1.0, True):
+        with pytest.raises(ValueError):
+            initial_state(bad)
+
+
 def test_python_rng_equals_kernel_functions():
     rng, state = Rng(11), initial_state(11)
     for n in (1, 2, 9, 10, 225, 65025, 2**31 + 1):
