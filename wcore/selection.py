@@ -144,6 +144,19 @@ def first_max_agent(values: np.ndarray) -> np.ndarray:
     return owner
 
 
+@numba.njit(cache=True)
+def first_max_agent_at(flat: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """``first_max_agent(flat[rows])`` without gathering ``flat[rows]`` first."""
+    n_agents, n = rows.shape
+    owner = np.zeros(n, dtype=np.int64)
+    for x in range(n):
+        best = flat[rows[0, x]]
+        for i in range(1, n_agents):
+            if flat[rows[i, x]] > best:
+                best, owner[x] = flat[rows[i, x]], i
+    return owner
+
+
 def agreeing(suggested: list[int], a: int) -> int:
     """The lowest agent that suggested ``a``, else COMPROMISE."""
     return suggested.index(a) if a in suggested else COMPROMISE
@@ -214,7 +227,7 @@ class WLearning(Rule):
 
     @staticmethod
     def owners(final):
-        return first_max_agent(final.W)
+        return first_max_agent_at(np.concatenate(final.W_tables), final.rows)
 
 
 class WLearningFull(Rule):
