@@ -178,6 +178,10 @@ class _Pieces:
         # the texts of the agents a point cannot change (None for the others)
         self.fixed = [None if named or isinstance(else_name, str) else dumps(agent)
                       for agent, named, else_name in self.agents]
+        # each agent's reward parameters, and its texts by their values (agent_texts)
+        self.parameters = [[*named.values(), *([else_name] if isinstance(else_name, str) else [])]
+                           for _, named, else_name in self.agents]
+        self.agent_texts_at: dict[tuple[int, str], str] = {}
         self.sections: dict[tuple[str, str], tuple[dict[str, Any], str]] = {}
         self.items: dict[tuple[str, str], str] = {}  # (path, repr of a value) -> the item's text in params
 
@@ -225,19 +229,30 @@ class _Pieces:
 
     def agent_list(self, rewards: dict[str, Any]) -> list[dict[str, Any]]:
         """The agents with the reward parameters at ``rewards``."""
-        agents = []
-        for agent, named, else_name in self.agents:
-            if named or isinstance(else_name, str):
-                agent = dict(agent, rewards={**agent["rewards"], **{e: rewards[name] for e, name in named.items()}})
-                if isinstance(else_name, str):
-                    agent["else"] = rewards[else_name]
-            agents.append(agent)
-        return agents
+        return [self._agent_at(k, rewards) for k in range(len(self.agents))]
+
+    def _agent_at(self, k: int, rewards: dict[str, Any]) -> dict[str, Any]:
+        agent, named, else_name = self.agents[k]
+        if named or isinstance(else_name, str):
+            agent = dict(agent, rewards={**agent["rewards"], **{e: rewards[name] for e, name in named.items()}})
+            if isinstance(else_name, str):
+                agent["else"] = rewards[else_name]
+        return agent
 
     def agent_texts(self, rewards: dict[str, Any]) -> list[str]:
-        """:meth:`agent_list` as JSON texts, those of agents without reward parameters made once."""
-        return [text if text is not None else dumps(agent)
-                for agent, text in zip(self.agent_list(rewards), self.fixed, strict=True)]
+        """:meth:`agent_list` as JSON texts, each agent's kept by the ``repr`` of its parameters' values
+        (a grid over three agents' rewards makes each agent's few texts once, not once a point)."""
+        texts = []
+        for k, (text, names) in enumerate(zip(self.fixed, self.parameters, strict=True)):
+            if text is None:
+                key = (k, repr([rewards[name] for name in names]))
+                text = self.agent_texts_at.get(key)
+                if text is None:
+                    if len(self.agent_texts_at) >= MAX_PIECES:
+                        self.agent_texts_at.clear()
+                    text = self.agent_texts_at[key] = dumps(self._agent_at(k, rewards))
+            texts.append(text)
+        return texts
 
 
 #: Sections a sweep keeps (a grid's chunk of 1000 points needs at most 1000).
