@@ -167,12 +167,14 @@ class StoreError(RuntimeError):
     """The store cannot be used: missing, unreadable, locked, or from a newer schema."""
 
 
-def _lease_id() -> str:
-    """A new lease id: 128 bits in hex, the wall clock's milliseconds (48 bits) then 80 random bits.
-    Unguessable (the 80 bits; made in a fifth of a UUID4's time), and in the order leases are made:
-    each attempt's row goes at the end of its table's key, not at a random place in it, so a
-    commit writes a few pages of it, not one a lease (a 100 000-job store: 36 -> 25 us a lease)."""
-    return f"{time.time_ns() // 1_000_000:012x}{os.urandom(10).hex()}"
+def _lease_ids(n: int) -> list[str]:
+    """``n`` new lease ids: 128 bits in hex each, the wall clock's milliseconds (48 bits) then 80
+    random bits.  Unguessable (the 80 bits, all ``n`` drawn in one call: a fourth of the time of a
+    call each), and in the order leases are made: each attempt's row goes at the end of its table's
+    key, not at a random place in it, so a commit writes a few pages of it, not one a lease (a
+    100 000-job store: 36 -> 25 us a lease)."""
+    now, bits = f"{time.time_ns() // 1_000_000:012x}", os.urandom(10 * n).hex()
+    return [now + bits[20 * k:20 * k + 20] for k in range(n)]
 
 
 @dataclass(frozen=True)
@@ -648,7 +650,8 @@ class Store:
                                 " AND state = ? AND not_before <= ? ORDER BY id LIMIT ?",
                                 (sweep, JobState.QUEUED, now, n)).fetchall() for sweep in sweeps]
             rows = [row for turn in itertools.zip_longest(*ready) for row in turn if row is not None][:n]
-            leases = [Lease(_lease_id(), row["id"], row["sweep_id"], row["spec"]) for row in rows]
+            leases = [Lease(lease, row["id"], row["sweep_id"], row["spec"])
+                      for lease, row in zip(_lease_ids(len(rows)), rows, strict=True)]
             leased, running, deadline = JobState.LEASED.value, AttemptState.RUNNING.value, now + lease_seconds
             db.executemany(
                 "UPDATE jobs SET state = ?, lease = ?, worker = ?, deadline = ?, attempts = attempts + 1,"
