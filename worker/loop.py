@@ -216,11 +216,12 @@ class Worker:
         outcome = _sized(self._execute(self.running))
         with self.cond:
             self.running, self.deadline = None, None
-            if not self.outbox:
+            first = not self.outbox
+            if first:
                 self._outbox_since = self.clock()
             self.outbox.append(outcome)
             self._idle_since = self.clock()
-            if self._send_due(self._idle_since):
+            if first or self._send_due(self._idle_since):  # the first: the sender sets its clock by it
                 self.to_send.notify()
         return True
 
