@@ -90,7 +90,7 @@ def test_a_pareto_study_is_the_same_with_one_worker_and_with_two_and_equals_the_
 
 def test_a_coordinator_killed_mid_batch_resumes_the_same_study(cluster):
     cluster.start_coordinator()
-    cluster.start_worker()
+    cluster.start_worker("--batch-seconds", "0.1")  # reports every 50 ms: batch 1 is seen part done
     config = tiny_study(training={"q_steps": 600_000, "w_steps": 50_000, "test_runs": 3})
     sweep_id = cluster.submit(config)
 
