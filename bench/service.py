@@ -152,10 +152,15 @@ def tree_cpu_seconds(process: subprocess.Popen) -> float:
     return total
 
 
-def cost(workers: int, points: int = 4000, batch: int = 32) -> None:
+#: Jobs a message in the cost part: what a worker leases and reports of paper-size jobs by default
+#: (half of one second's work), and of short jobs (MAX_BATCH).
+COST_BATCHES = (13, 256)
+
+
+def cost(workers: int, points: int = 4096, batch: int = 32) -> None:
     """The coordinator's CPU per job, piece by piece, for results of 300-step jobs and for results
-    as large as the paper's (``workers`` is not used: one caller here); first, the check of a
-    message's results alone."""
+    as large as the paper's, at each of COST_BATCHES jobs a message (``workers`` is not used: one
+    caller here); first, the check of a message of ``batch`` results alone."""
     values = [round(0.1 + 0.9 * k / (points - 1), 9) for k in range(points)]
     tiny = tiny_grid(training={"q_steps": 100, "w_steps": 100, "test_steps": 100}, grid={"rewards.r1": values})
     paper = {**yaml.safe_load(Path("configs/paper-systematic.yaml").read_text()), "replicates": 1,
@@ -163,8 +168,9 @@ def cost(workers: int, points: int = 4000, batch: int = 32) -> None:
     checks = ", ".join(f"{what} {_check_cost(config, batch):.1f}" for what, config in (("300-step", tiny),
                                                                                         ("paper-size", paper)))
     print(f"cost: checking a message of {batch} results against their jobs, CPU per result (us): {checks}")
-    _cost("300-step jobs' results", tiny, points, batch, reuse=None)
-    _cost("paper-size results", paper, points, batch, reuse=8)
+    for size in COST_BATCHES:
+        _cost("300-step jobs' results", tiny, points, size, reuse=None)
+        _cost("paper-size results", paper, points, size, reuse=8)
 
 
 def _check_cost(config: dict, batch: int) -> float:
