@@ -10,8 +10,9 @@
 ``cost``        where the coordinator's time per result goes: its request handlers called in
                 this process on a real store (no Zenoh between), the CPU seconds of leasing,
                 of storing results (checked, stored, committed) and of queueing the grid's
-                next chunks, per job, for the throughput part's jobs and for results as large
-                as the paper's; and first the check of a message's results alone.
+                next chunks, per job, and the bytes written to the store's files a job, for
+                300-step jobs' results and for results as large as the paper's, at 13 and at
+                256 jobs a message; and first the check of a message's results alone.
 ``startup``     ``wsweep run`` on the paper grid (one seed a point, N workers) against a bare
                 ``multiprocessing.Pool(N).map(run_job, jobs)`` over the same jobs, both timed
                 as whole processes (numba cache warm); and the shipped 3-seed grid with one
@@ -208,6 +209,7 @@ def _cost(what: str, config: dict, points: int, batch: int, reuse: int | None) -
     from wire.zconf import ZenohOptions
 
     spent = {"lease": 0.0, "result": 0.0, "queue": 0.0}
+    written = written_bytes()
     computed: list[dict] = []
     options = ZenohOptions(mode="peer", multicast_scouting=False)
     with tempfile.TemporaryDirectory() as tmp, zenoh.open(options.to_config()) as session:
@@ -239,9 +241,16 @@ def _cost(what: str, config: dict, points: int, batch: int, reuse: int | None) -
             coordinator.advance_sweeps()
             spent["queue"] += time.process_time() - started
         coordinator.store.close()
+    written = written_bytes() - written
     pieces = ", ".join(f"{name} {1e6 * seconds / points:.0f}" for name, seconds in spent.items())
     print(f"cost: {what} ({size / points / 1024:.1f} KB a result), {batch} a message, coordinator CPU per job "
-          f"in process (us): {pieces}; in all {1e6 * sum(spent.values()) / points:.0f}")
+          f"in process (us): {pieces}; in all {1e6 * sum(spent.values()) / points:.0f}; the store's files "
+          f"written {written / points / 1024:.1f} KB a job")
+
+
+def written_bytes() -> int:
+    """Bytes this process has written so far (``wchar`` of /proc/self/io: every write call's)."""
+    return int(dict(line.split(": ") for line in Path("/proc/self/io").read_text().splitlines())["wchar"])
 
 
 def cpu_seconds(pid: int) -> float:
