@@ -36,9 +36,8 @@ def test_every_jobs_spec_is_the_job_built_whole(data):
     for _ in range(2):  # the second time from the cached pieces alone
         for params in points:
             for replicate in range(config.replicates):
-                spec = config.spec(params, replicate)
-                assert json.dumps(spec) == json.dumps(config.job(params, replicate).to_dict()), params
-                assert config.spec_text(params, replicate) == codec.dumps(spec), params
+                spec = config.spec_text(params, replicate)
+                assert spec == codec.dumps(config.job(params, replicate).to_dict()), params
             assert config.params_text(params) == json.dumps(params)
     for values in ({"rewards.r1": 0.0}, {"rewards.r1": -0.0}, {"rewards.r1": 0}, {"rewards.r1": False}):
         assert config.params_text(values) == json.dumps(values)

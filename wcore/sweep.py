@@ -90,28 +90,19 @@ class SweepConfig:
         data["seed"] = job_seed(self.seed, replicate)
         return job_from_config(data)
 
-    def spec(self, params: dict[str, Any], replicate: int) -> dict[str, Any]:
-        """``self.job(params, replicate).to_dict()``, composed of pieces each built and validated once.
+    def spec_text(self, params: dict[str, Any], replicate: int) -> str:
+        """``codec.dumps(self.job(params, replicate).to_dict())`` — the job's spec as the store keeps
+        it and a lease carries it — composed of the texts of pieces each built and validated once.
 
         A job is its world, training and fitness sections and its agents, each a function of
         the values the point sets in it alone (values constrain each other only within a
         section, which the grid's checks at submission rely on too), and its seed.  So each
         distinct section is built once, as part of a whole job, and each agent once at the
         base rewards, the point's reward values (each checked as a number: all an agent asks
-        of one) put where the agent names them.  This is how the coordinator queues a grid's
-        jobs at tens of thousands a second.
+        of one) put where the agent names them, its text made once for each value of its
+        parameters.  This is how the coordinator queues a grid's jobs at tens of thousands a
+        second.
         """
-        pieces = self._pieces
-        by_section, rewards = pieces.split(params)
-        return {"world": pieces.section("world", by_section.get("world", [])),
-                "agents": pieces.agent_list(rewards),
-                "training": pieces.section("training", by_section.get("training", [])),
-                "fitness": pieces.section("fitness", by_section.get("fitness", [])),
-                "seed": job_seed(self.seed, replicate)}
-
-    def spec_text(self, params: dict[str, Any], replicate: int) -> str:
-        """``codec.dumps(self.spec(params, replicate))`` — the spec as the store keeps it and a lease
-        carries it — written from the texts of its pieces, each section's made once."""
         pieces = self._pieces
         by_section, rewards = pieces.split(params)
         world, training, fitness = (pieces.section_text(section, by_section.get(section, []))
@@ -158,7 +149,7 @@ class SweepConfig:
 
 
 class _Pieces:
-    """A sweep's validated job pieces (:meth:`SweepConfig.spec`).
+    """A sweep's validated job pieces, as JSON texts (:meth:`SweepConfig.spec_text`).
 
     Sections are keyed by the ``repr`` of the values a point sets there, which tells 1 from
     1.0 and 0.0 from -0.0 (equal as keys of a dict, different in a job's spec); at most
@@ -182,7 +173,7 @@ class _Pieces:
         self.parameters = [[*named.values(), *([else_name] if isinstance(else_name, str) else [])]
                            for _, named, else_name in self.agents]
         self.agent_texts_at: dict[tuple[int, str], str] = {}
-        self.sections: dict[tuple[str, str], tuple[dict[str, Any], str]] = {}
+        self.sections: dict[tuple[str, str], str] = {}
         self.items: dict[tuple[str, str], str] = {}  # (path, repr of a value) -> the item's text in params
 
     def split(self, params: dict[str, Any]) -> tuple[dict[str, list[tuple[str, Any]]], dict[str, Any]]:
@@ -210,28 +201,17 @@ class _Pieces:
             text = self.items[key] = json.dumps(dict([item]))[1:-1]
         return text
 
-    def section(self, section: str, items: list[tuple[str, Any]]) -> dict[str, Any]:
-        """The section of a job whose point sets ``items`` (path, value) there."""
-        return self._section(section, items)[0]
-
     def section_text(self, section: str, items: list[tuple[str, Any]]) -> str:
-        """:meth:`section` as JSON text (``codec.dumps``)."""
-        return self._section(section, items)[1]
-
-    def _section(self, section: str, items: list[tuple[str, Any]]) -> tuple[dict[str, Any], str]:
+        """The text of the section of a job whose point sets ``items`` (path, value) there."""
         key = (section, repr(items))
         if key not in self.sections:
             if len(self.sections) >= MAX_PIECES:
                 self.sections.clear()
-            built = self.config.job(dict(items), 0).to_dict()[section]
-            self.sections[key] = built, dumps(built)
+            self.sections[key] = dumps(self.config.job(dict(items), 0).to_dict()[section])
         return self.sections[key]
 
-    def agent_list(self, rewards: dict[str, Any]) -> list[dict[str, Any]]:
-        """The agents with the reward parameters at ``rewards``."""
-        return [self._agent_at(k, rewards) for k in range(len(self.agents))]
-
     def _agent_at(self, k: int, rewards: dict[str, Any]) -> dict[str, Any]:
+        """Agent ``k`` with the reward parameters at ``rewards``."""
         agent, named, else_name = self.agents[k]
         if named or isinstance(else_name, str):
             agent = dict(agent, rewards={**agent["rewards"], **{e: rewards[name] for e, name in named.items()}})
@@ -240,8 +220,9 @@ class _Pieces:
         return agent
 
     def agent_texts(self, rewards: dict[str, Any]) -> list[str]:
-        """:meth:`agent_list` as JSON texts, each agent's kept by the ``repr`` of its parameters' values
-        (a grid over three agents' rewards makes each agent's few texts once, not once a point)."""
+        """The agents' texts with the reward parameters at ``rewards``, each kept by the ``repr`` of
+        its parameters' values (a grid over three agents' rewards makes each agent's few texts once,
+        not once a point)."""
         texts = []
         for k, (text, names) in enumerate(zip(self.fixed, self.parameters, strict=True)):
             if text is None:
