@@ -207,6 +207,9 @@ def test_a_worker_sends_a_result_at_its_framed_size_and_an_unsendable_one_as_an_
     assert "not finite (ownership = [50.0, nan])" in outcome.error
     outcome, _ = _sized(Outcome("l", 1, result={**wire, "arrays": bytes(SEND_BUDGET)}))
     assert outcome.result is None and "more than a result message may carry" in outcome.error
+    odd = Outcome("l", 2, error="Traceback: a file named \udce9.yaml")  # a lone surrogate: orjson cannot write it
+    frame = ResultRequest("w", (Outcome("l", 1, result=wire), _sized(odd)[0])).encode()
+    assert ResultRequest.decode(frame).outcomes[1]["error"] == odd.error
 
 
 def old_form(result) -> dict:

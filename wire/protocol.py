@@ -411,7 +411,7 @@ class ResultRequest(Message):
         parts = [framed(outcome) for outcome in fields["outcomes"]]
         fields["outcomes"] = [head for head, _ in parts]
         packed = [data for _, data in parts if data is not None]
-        head = orjson.dumps({"v": VERSION, **fields})
+        head = _dumps({"v": VERSION, **fields})
         return b"".join((head, b"\n", *packed)) if packed else head
 
     @classmethod
@@ -442,7 +442,17 @@ def framed(outcome: Any) -> tuple[Any, bytes | None]:
 def framed_size(outcome: Any) -> int:
     """The bytes an outcome takes in a result message's frame (its JSON, its arrays)."""
     head, packed = framed(outcome)
-    return len(orjson.dumps(head)) + len(packed or b"")
+    return len(_dumps(head)) + len(packed or b"")
+
+
+def _dumps(value: Any) -> bytes:
+    """Compact JSON of plain data whose numbers are finite (orjson writes a NaN as null), by orjson
+    where it can (a fifth of the standard library's time), else by the standard library (a lone
+    surrogate in a text, an integer past 64 bits)."""
+    try:
+        return orjson.dumps(value)
+    except orjson.JSONEncodeError:
+        return json.dumps(value, allow_nan=False, separators=(",", ":")).encode()
 
 
 def _unpack_arrays(outcomes: tuple[Any, ...], packed: memoryview, what: str) -> None:
@@ -497,13 +507,9 @@ class ResultReply(Message):
         return {"acks": [a.fields() for a in self.acks]}
 
     def encode(self) -> bytes:
-        """By orjson (ids, statuses and texts: no float to refuse), a fifth of the standard library's
-        time for a reply of 256 acknowledgements; one whose text orjson cannot write (a lone
-        surrogate) by the standard library."""
-        try:
-            return orjson.dumps({"v": VERSION, **self.fields()})
-        except orjson.JSONEncodeError:
-            return super().encode()
+        """By :func:`_dumps` (ids, statuses and texts: no float to refuse), a fifth of the standard
+        library's time for a reply of 256 acknowledgements."""
+        return _dumps({"v": VERSION, **self.fields()})
 
     @classmethod
     def parse(cls, m: dict[str, Any]) -> ResultReply:
