@@ -2,6 +2,7 @@
 
 import itertools
 import json
+import math
 
 import pytest
 
@@ -41,6 +42,16 @@ def test_every_jobs_spec_is_the_job_built_whole(data):
             assert config.params_text(params) == json.dumps(params)
     for values in ({"rewards.r1": 0.0}, {"rewards.r1": -0.0}, {"rewards.r1": 0}, {"rewards.r1": False}):
         assert config.params_text(values) == json.dumps(values)
+
+
+@pytest.mark.parametrize("axis", [[0.0, -0.0], [-0.0, 0.0]])
+def test_a_grid_tells_minus_zero_from_zero_in_every_section(axis):
+    config = parse_sweep({"name": "zeros", "grid": {"fitness.c_f": axis, "rewards.r1": axis}})
+    for params in config.grid_points():
+        spec = json.loads(config.spec_text(params, 0))
+        assert [math.copysign(1, v) for v in (spec["fitness"]["c_f"], spec["agents"][0]["rewards"]["picked_up_food"])] \
+            == [math.copysign(1, params[k]) for k in ("fitness.c_f", "rewards.r1")], params
+        assert config.params_text(params) == json.dumps(params)
 
 
 @pytest.mark.parametrize("data", CONFIGS.values(), ids=CONFIGS)

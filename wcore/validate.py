@@ -106,12 +106,12 @@ def as_ints(path: str, values: Any, lo: int = 0) -> tuple[int, ...]:
 def from_fields(cls: type, data: Any, path: str) -> Any:
     """A flat frozen dataclass built from a mapping, refusing unknown keys.
 
-    One built from the same keys and values, each of the same type (1, 1.0 and true are three
-    values here), is the same value: the last 256 are kept, so a worker builds its sweep's world,
-    training and fitness once, not once a job.
+    One built from the same keys and values, each of the same ``repr`` (1, 1.0 and true are three
+    values here, 0.0 and -0.0 two), is the same value: the last 256 are kept, so a worker builds
+    its sweep's world, training and fitness once, not once a job.
     """
     if isinstance(data, dict) and all(type(v) in _SCALARS for v in data.values()):
-        return _built(cls, tuple((k, type(v), v) for k, v in data.items()), path)
+        return _built(cls, tuple((k, repr(v), v) for k, v in data.items()), path)
     return cls(**as_mapping(data, path, _field_names(cls)))
 
 
@@ -119,7 +119,7 @@ _SCALARS = frozenset({str, int, float, bool, type(None)})
 
 
 @functools.lru_cache(maxsize=256)
-def _built(cls: type, items: tuple[tuple[Any, type, Any], ...], path: str) -> Any:
+def _built(cls: type, items: tuple[tuple[Any, str, Any], ...], path: str) -> Any:
     return cls(**as_mapping({k: v for k, _, v in items}, path, _field_names(cls)))
 
 
