@@ -44,6 +44,9 @@ AGENT_STATES = (20, 10, 10)
         # an escaped colon, which is no colon byte
         (b'{"v": 1, "s": "\\u003a", "n": [1, 2.5, null, true]}', {"s": ":", "n": [1, 2.5, None, True]}),
         (b'{"v":1,"big":123456789012345678901234567890}', {"big": 1.2345678901234568e29}),
+        # whichever parser reads it (a colon in a string: the standard library), the same numbers
+        (b'{"v":1,"big":123456789012345678901234567890,"s":"a:b"}', {"big": 1.2345678901234568e29, "s": "a:b"}),
+        (b'{"v":1,"n":18446744073709551615,"s":"a:b"}', {"n": 2**64 - 1, "s": "a:b"}),
     ],
 )
 def test_a_message_reads_as_the_standard_library_reads_it(raw, read):

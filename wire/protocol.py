@@ -152,13 +152,20 @@ def _pairs(value: Any) -> int:
 
 def _strict_loads(raw: bytes, what: str) -> Any:
     """The standard library's reading of a document orjson refused, or one that may hold a key twice
-    (it has more colons than pairs): the fault named, or the document read."""
+    (it has more colons than pairs): the fault named, or the document read — its integers as orjson
+    reads them (past 64 bits, floats), so a message means the same whichever parser read it."""
     try:
-        return json.loads(raw.decode("utf-8"), parse_constant=_reject_constant, object_pairs_hook=_unique_keys)
+        return json.loads(raw.decode("utf-8"), parse_constant=_reject_constant, object_pairs_hook=_unique_keys,
+                          parse_int=_int_as_orjson)
     except (UnicodeDecodeError, json.JSONDecodeError, ValueError) as exc:
         raise ProtocolError(f"{what}: not a JSON document ({exc})") from None
     except RecursionError:
         raise ProtocolError(f"{what}: not a JSON document (nested too deeply)") from None
+
+
+def _int_as_orjson(text: str) -> int | float:
+    value = int(text)
+    return value if -(2**63) <= value < 2**64 else float(value)
 
 
 def _reject_constant(name: str) -> float:
@@ -216,7 +223,7 @@ def get_sweep_ref(message: dict[str, Any], what: str) -> int | str | None:
     value = message.get("sweep")
     if value is None or value == "latest":
         return value
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value < 2**63:
         raise ProtocolError(f"{what}.sweep: expected a sweep id, 'latest' or null, got {value!r:.80}")
     return value
 
@@ -448,11 +455,13 @@ def framed_size(outcome: Any) -> int:
 def _dumps(value: Any) -> bytes:
     """Compact JSON of plain data whose numbers are finite (orjson writes a NaN as null), by orjson
     where it can (a fifth of the standard library's time), else by the standard library (a lone
-    surrogate in a text, an integer past 64 bits)."""
+    surrogate in a text, an integer past 64 bits) in as many bytes as orjson's, text for text: UTF-8,
+    a lone surrogate as its escape (so :func:`framed_size` holds for every outcome of a frame)."""
     try:
         return orjson.dumps(value)
     except orjson.JSONEncodeError:
-        return json.dumps(value, allow_nan=False, separators=(",", ":")).encode()
+        text = json.dumps(value, ensure_ascii=False, allow_nan=False, separators=(",", ":"))
+        return text.encode("utf-8", "backslashreplace")
 
 
 def _unpack_arrays(outcomes: tuple[Any, ...], packed: memoryview, what: str) -> None:
