@@ -602,7 +602,7 @@ def _learn_method(code, k, a, x, y, events, gamma, rows, suggested, agents, Q, Q
 def _compile_loop(code):
     """The whole job's loop for the method ``code``: a constant there, so the other methods' branches fold away."""
 
-    @numba.njit(cache=True, nogil=True, _nrt=False)  # nogil: a worker's courier thread talks while a job runs
+    @numba.njit(cache=True, nogil=True, _nrt=False)  # nogil: a worker's sender and leaser talk while a job runs
     def run_job(rng, world, agents, method, gamma, q_steps, w_steps, test_steps, learnt, ground, visits, rows,
                  suggested):  # fmt: skip
         """The whole job; fills the tables and visits; returns (delivered, encounters) of the test.

@@ -249,9 +249,12 @@ class Worker:
             try:
                 if not step():
                     break
-            except Exception:  # a bug or a Zenoh fault: log it, keep the outbox, carry on
+            except Exception:  # a bug or a Zenoh fault: log it, keep the outbox, carry on (until finished)
                 log.error("%s: %s", threading.current_thread().name, traceback.format_exc())
                 time.sleep(POLL_SECONDS)
+                with self.cond:
+                    if self._finished(self.clock()):
+                        break
 
     def _finished(self, now: float) -> bool:
         """(Under self.cond.) The main thread is done and nothing is left to send, or it is too late to."""
@@ -310,9 +313,9 @@ class Worker:
         """The running job passed its time limit: report it as a failed attempt, let the sender send
         what waits, hand back what is not started, and end this process (its pool starts a fresh
         one)."""
-        with self.cond:
+        with self.cond:  # again: the job may have ended, and another begun, since the leaser looked
             grant = self.running
-            if grant is None:
+            if grant is None or self.deadline is None or self.clock() <= self.deadline:
                 return
             outcome = p.Outcome(grant.lease, grant.job_id, error=(
                 f"the job passed its time limit (training.time_limit, {Job.from_dict(grant.job).time_limit:.0f} s) "
@@ -325,12 +328,14 @@ class Worker:
             self.done.set()  # no more leases; the sender sends at once
             self.to_send.notify()
         log.error("job %d passed its time limit; stopping this worker process", grant.job_id)
-        with self.cond:
-            while self.outbox and self.clock() < self._give_up_at:
-                self.to_lease.wait(0.2)
-        self._hand_back()
-        logging.shutdown()
-        os._exit(EXIT_TIME_LIMIT)
+        try:
+            with self.cond:
+                while self.outbox and self.clock() < self._give_up_at:
+                    self.to_lease.wait(0.2)
+            self._hand_back()
+        finally:  # whatever the network did: the process ends (the kernel cannot be stopped otherwise)
+            logging.shutdown()
+            os._exit(EXIT_TIME_LIMIT)
 
     def _held_leases(self) -> list[str]:
         """(Under self.cond.) Leases to renew: ready, running, and those whose outcome is not yet
@@ -380,15 +385,17 @@ class Worker:
         it was refused, or it was malformed (the talking threads survive any reply); :data:`REFUSED` if it
         was refused for good (the same request would be refused again)."""
         answer = p.ask(self.session, key, request.encode(), QUERY_TIMEOUT)
-        if answer is None:
-            if not self._reported_unreachable:
-                log.warning("no coordinator answers on %s; retrying", key)
-                self._reported_unreachable = True
-            return None
-        if self._reported_unreachable:
-            log.info("the coordinator answers again")
-            self._send_failures, self._next_send = 0, 0.0  # send what waits now, not after a backoff
-            self._reported_unreachable = False
+        with self.cond:  # the sender and the leaser both ask
+            if answer is None:
+                if not self._reported_unreachable:
+                    log.warning("no coordinator answers on %s; retrying", key)
+                    self._reported_unreachable = True
+                return None
+            if self._reported_unreachable:
+                log.info("the coordinator answers again")
+                self._reported_unreachable = False
+                self._next_send = 0.0  # send what waits now, not after a backoff
+                self.to_send.notify()
         if answer.error is not None:
             log.log(logging.INFO if answer.retry else logging.ERROR, "coordinator %s %s: %.500s",
                     "deferred" if answer.retry else "refused", key, answer.error)
