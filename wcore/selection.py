@@ -129,24 +129,27 @@ def _rows(senses: tuple[tuple[str, ...], ...]) -> np.ndarray:
     return rows
 
 
-@numba.njit(cache=True)
 def first_max_agent(values: np.ndarray) -> np.ndarray:
     """For each x, the agent with the largest ``values[agent, x]``, ties to the lowest agent
-    (``np.argmax(values, axis=0)`` for finite values; compiled: numpy's passes over the rows took
-    12-15 µs of a short job's ~200 for a few agents, this takes 1-2)."""
-    n_agents, n = values.shape
-    owner = np.zeros(n, dtype=np.int64)
-    for x in range(n):
-        best = values[0, x]
-        for i in range(1, n_agents):
-            if values[i, x] > best:
-                best, owner[x] = values[i, x], i
-    return owner
+    (``np.argmax(values, axis=0)`` for finite values): :func:`first_max_agent_at` over the table
+    as it lies."""
+    values = np.ascontiguousarray(values)
+    return first_max_agent_at(values.ravel(), _in_place(*values.shape))
+
+
+@functools.lru_cache(maxsize=64)
+def _in_place(n_agents: int, n: int) -> np.ndarray:
+    """[agent, x]: where ``values[agent, x]`` lies in a C-ordered [n_agents, n] table, flat."""
+    rows = np.arange(n_agents * n).reshape(n_agents, n)
+    rows.flags.writeable = False
+    return rows
 
 
 @numba.njit(cache=True)
 def first_max_agent_at(flat: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """``first_max_agent(flat[rows])`` without gathering ``flat[rows]`` first."""
+    """For each x, the agent ``i`` with the largest ``flat[rows[i, x]]``, ties to the lowest agent
+    — found in place, without gathering ``flat[rows]`` (compiled: numpy's passes over the rows took
+    12-15 µs of a short job's ~200 for a few agents, this takes 1-2)."""
     n_agents, n = rows.shape
     owner = np.zeros(n, dtype=np.int64)
     for x in range(n):
