@@ -24,7 +24,7 @@ import itertools
 import json
 import math
 import re
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -193,22 +193,12 @@ class _Pieces:
         from 1.0 and 0.0 from -0.0)."""
         if type(item[1]) not in (float, int, str, bool):  # a list, say: not kept
             return json.dumps(dict([item]))[1:-1]
-        key = (item[0], repr(item[1]))
-        text = self.items.get(key)
-        if text is None:
-            if len(self.items) >= MAX_PIECES:
-                self.items.clear()
-            text = self.items[key] = json.dumps(dict([item]))[1:-1]
-        return text
+        return _kept(self.items, (item[0], repr(item[1])), lambda: json.dumps(dict([item]))[1:-1])
 
     def section_text(self, section: str, items: list[tuple[str, Any]]) -> str:
         """The text of the section of a job whose point sets ``items`` (path, value) there."""
-        key = (section, repr(items))
-        if key not in self.sections:
-            if len(self.sections) >= MAX_PIECES:
-                self.sections.clear()
-            self.sections[key] = dumps(self.config.job(dict(items), 0).to_dict()[section])
-        return self.sections[key]
+        return _kept(self.sections, (section, repr(items)),
+                     lambda: dumps(self.config.job(dict(items), 0).to_dict()[section]))
 
     def _agent_at(self, k: int, rewards: dict[str, Any]) -> dict[str, Any]:
         """Agent ``k`` with the reward parameters at ``rewards``."""
@@ -226,18 +216,24 @@ class _Pieces:
         texts = []
         for k, (text, names) in enumerate(zip(self.fixed, self.parameters, strict=True)):
             if text is None:
-                key = (k, repr([rewards[name] for name in names]))
-                text = self.agent_texts_at.get(key)
-                if text is None:
-                    if len(self.agent_texts_at) >= MAX_PIECES:
-                        self.agent_texts_at.clear()
-                    text = self.agent_texts_at[key] = dumps(self._agent_at(k, rewards))
+                text = _kept(self.agent_texts_at, (k, repr([rewards[name] for name in names])),
+                             lambda: dumps(self._agent_at(k, rewards)))  # noqa: B023 - called at once
             texts.append(text)
         return texts
 
 
-#: Sections a sweep keeps (a grid's chunk of 1000 points needs at most 1000).
+#: Texts of each kind a sweep keeps (a grid's chunk of 1000 points needs at most 1000 sections).
 MAX_PIECES = 4096
+
+
+def _kept(texts: dict[Any, str], key: Any, make: Callable[[], str]) -> str:
+    """``texts[key]``, made by ``make`` the first time; past MAX_PIECES texts, they start afresh."""
+    text = texts.get(key)
+    if text is None:
+        if len(texts) >= MAX_PIECES:
+            texts.clear()
+        text = texts[key] = make()
+    return text
 
 
 def parse_sweep_text(text: str, source: str, overrides: list[str]) -> SweepConfig:
