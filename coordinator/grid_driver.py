@@ -58,17 +58,7 @@ def advance(store: Store, sweep: Any, config: SweepConfig, now: float, queued: i
 def _queue_chunk(store: Store, config: SweepConfig, sweep_id: int, first: int, now: float) -> None:
     """Inside a transaction: jobs for points first .. first+CHUNK-1, and the new count."""
     last = min(config.n_points, first + CHUNK)
-    points = itertools.islice(config.grid_points(first), last - first)
-    store.insert_jobs(
-        sweep_id,
-        (
-            NewJob(first + k, replicate, config.params_text(params), config.spec_text(params, replicate))
-            for k, params in enumerate(points)
-            for replicate in range(config.replicates)
-        ),
-        config.retries + 1,
-        now,
-    )
+    store.insert_jobs(sweep_id, itertools.starmap(NewJob, config.grid_jobs(first, last)), config.retries + 1, now)
     store.set_materialized(sweep_id, last)
 
 
@@ -88,9 +78,7 @@ def extend(store: Store, sweep: Any, config: SweepConfig, now: float) -> tuple[i
         have = {(points[job], replicate) for job, _, replicate, _ in kept}
         store.insert_jobs(
             sweep["id"],
-            (NewJob(k, replicate, config.params_text(params), config.spec_text(params, replicate))
-             for k, params in enumerate(config.grid_points()) for replicate in range(config.replicates)
-             if (k, replicate) not in have),
+            (NewJob(*job) for job in config.grid_jobs(0, config.n_points) if job[:2] not in have),
             config.retries + 1,
             now,
         )

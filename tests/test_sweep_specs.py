@@ -44,14 +44,26 @@ def test_every_jobs_spec_is_the_job_built_whole(data):
         assert config.params_text(values) == json.dumps(values)
 
 
+@pytest.mark.parametrize("data", CONFIGS.values(), ids=CONFIGS)
+def test_a_grids_jobs_by_the_chunk_are_its_points_specs(data):
+    config = parse_sweep({"name": "chunks", "seed": 5, **data})
+    whole = [(k, replicate, json.dumps(params), codec.dumps(config.job(params, replicate).to_dict()))
+             for k, params in enumerate(config.grid_points()) for replicate in range(config.replicates)]
+    assert list(config.grid_jobs(0, config.n_points)) == whole
+    n = config.n_points
+    for start, stop in ((0, 1), (1, 3), (n // 2, n), (n - 1, n), (3, 3)):
+        assert list(config.grid_jobs(start, stop)) == [job for job in whole if start <= job[0] < stop], (start, stop)
+
+
 @pytest.mark.parametrize("axis", [[0.0, -0.0], [-0.0, 0.0]])
 def test_a_grid_tells_minus_zero_from_zero_in_every_section(axis):
     config = parse_sweep({"name": "zeros", "grid": {"fitness.c_f": axis, "rewards.r1": axis}})
-    for params in config.grid_points():
-        spec = json.loads(config.spec_text(params, 0))
-        assert [math.copysign(1, v) for v in (spec["fitness"]["c_f"], spec["agents"][0]["rewards"]["picked_up_food"])] \
-            == [math.copysign(1, params[k]) for k in ("fitness.c_f", "rewards.r1")], params
-        assert config.params_text(params) == json.dumps(params)
+    for params, (_, _, params_text, spec_text) in zip(config.grid_points(), config.grid_jobs(0, 4), strict=True):
+        for spec in (json.loads(config.spec_text(params, 0)), json.loads(spec_text)):
+            assert [math.copysign(1, v) for v in (spec["fitness"]["c_f"],
+                                                  spec["agents"][0]["rewards"]["picked_up_food"])] \
+                == [math.copysign(1, params[k]) for k in ("fitness.c_f", "rewards.r1")], params
+        assert config.params_text(params) == params_text == json.dumps(params)
 
 
 @pytest.mark.parametrize("data", CONFIGS.values(), ids=CONFIGS)
