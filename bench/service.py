@@ -158,14 +158,15 @@ def tree_cpu_seconds(process: subprocess.Popen) -> float:
 COST_BATCHES = (13, 256)
 
 
-def cost(workers: int, points: int = 4096, batch: int = 32) -> None:
+def cost(workers: int, side: int = 16, batch: int = 32) -> None:
     """The coordinator's CPU per job, piece by piece, for results of 300-step jobs and for results
     as large as the paper's, at each of COST_BATCHES jobs a message (``workers`` is not used: one
-    caller here); first, the check of a message of ``batch`` results alone."""
-    values = [round(0.1 + 0.9 * k / (points - 1), 9) for k in range(points)]
-    tiny = tiny_grid(training={"q_steps": 100, "w_steps": 100, "test_steps": 100}, grid={"rewards.r1": values})
-    paper = {**yaml.safe_load(Path("configs/paper-systematic.yaml").read_text()), "replicates": 1,
-             "grid": {"rewards.r1": values}}
+    caller here), over a grid of ``side`` values on each of the paper's three reward axes; first,
+    the check of a message of ``batch`` results alone."""
+    values = [round(0.1 + 0.9 * k / (side - 1), 9) for k in range(side)]
+    grid, points = {gene: values for gene in ("rewards.r1", "rewards.r3", "rewards.r5")}, side ** 3
+    tiny = tiny_grid(training={"q_steps": 100, "w_steps": 100, "test_steps": 100}, grid=grid)
+    paper = {**yaml.safe_load(Path("configs/paper-systematic.yaml").read_text()), "replicates": 1, "grid": grid}
     checks = ", ".join(f"{what} {_check_cost(config, batch):.1f}" for what, config in (("300-step", tiny),
                                                                                         ("paper-size", paper)))
     print(f"cost: checking a message of {batch} results against their jobs, CPU per result (us): {checks}")
