@@ -2,10 +2,10 @@
 
 A grid of any size is submitted at once: the sweep row records how many of
 its points have their jobs in the store (``materialized``), and the
-coordinator queues the next chunk whenever fewer than :data:`LOW_WATER` jobs
-wait in the queue — in the same transaction as the count, so a coordinator
-killed at any moment carries on from the last chunk it queued.  Neither the
-coordinator's memory nor the queue grows with the size of the grid.
+coordinator queues the next chunk whenever fewer jobs wait in the queue than
+its depth (:func:`queue_depth`) — in the same transaction as the count, so a
+coordinator killed at any moment carries on from the last chunk it queued.
+Neither the coordinator's memory nor the queue grows with the size of the grid.
 """
 
 from __future__ import annotations
@@ -20,9 +20,21 @@ from wcore.sweep import SweepConfig
 
 log = logging.getLogger("wsweep.coordinator")
 
-#: Points queued at a time, and the queue length below which the next chunk is queued.
+#: Points queued at a time, and the least and the most queue length below which the next chunk is
+#: queued (the most: what 256 workers asking for whole leases want; no one coordinator feeds as many
+#: of the short jobs that ask so much).
 CHUNK = 1000
 LOW_WATER = 4000
+MAX_DEPTH = 65536
+
+
+def queue_depth(asked: int) -> int:
+    """The queue length below which the next chunk is queued: LOW_WATER, or what the live workers
+    last asked for together (``asked``: each about a batch of work, at most
+    :data:`~wire.protocol.MAX_BATCH` jobs) if that is more, up to MAX_DEPTH.  A lease is at most a fair share of
+    the queue, so a shallower queue would cut every worker's leases short, and a large cluster of
+    short jobs would wait on the coordinator's messages."""
+    return min(MAX_DEPTH, max(LOW_WATER, asked))
 
 
 def start(store: Store, config: SweepConfig, source: str, now: float) -> int:
@@ -34,8 +46,9 @@ def start(store: Store, config: SweepConfig, source: str, now: float) -> int:
     return sweep_id
 
 
-def advance(store: Store, sweep: Any, config: SweepConfig, now: float, queued: int) -> bool:
-    """Queue the next chunk if the queue runs low; finish the sweep when every job ended.
+def advance(store: Store, sweep: Any, config: SweepConfig, now: float, queued: int, depth: int) -> bool:
+    """Queue the next chunk if the queue runs low (fewer than ``depth`` jobs, :func:`queue_depth`);
+    finish the sweep when every job ended.
 
     ``queued`` is the coordinator's count of the jobs waiting, all sweeps together (counted at
     its ticks and whenever jobs are queued, less those leased since: probing the store for it
@@ -43,7 +56,7 @@ def advance(store: Store, sweep: Any, config: SweepConfig, now: float, queued: i
     """
     done_points = sweep["materialized"]
     if done_points is not None and done_points < config.n_points:
-        if queued >= LOW_WATER:
+        if queued >= depth:
             return False
         with store.transaction(durable=False):  # lost to a power cut, the chunk is queued again
             _queue_chunk(store, config, sweep["id"], done_points, now)

@@ -68,8 +68,6 @@ UNSEEN_RETRY = 0.2
 #: Parsed jobs kept for checking results against (:meth:`Coordinator._job_of`): one per sweep, method and
 #: scoring of the test; past this many, the coordinator starts afresh (each costs ~50 us to parse again).
 MAX_SHAPE_JOBS = 1024
-#: The queue is counted up to this many jobs (:meth:`Coordinator._count_queue`).
-QUEUE_COUNT_LIMIT = 8192
 
 
 def steady_clock() -> Callable[[], float]:
@@ -94,6 +92,8 @@ class Coordinator:
         self.configs: dict[int, SweepConfig] = {}
         self.shape_jobs: dict[tuple[int, str], tuple[Job, str | None]] = {}  # see _job_of
         self.queued = 0  # jobs waiting, as last counted, less those leased since: see _on_lease
+        self.asked: dict[str, int] = {}  # worker -> the jobs its last lease request asked for
+        self.asked_total = 0  # their sum: the queue's depth (_depth)
         self.lock: CoordinatorLock | None = None
         self._grace_until: float | None = None  # until then, leases of workers not seen yet are kept
         self.stopping = threading.Event()
@@ -286,7 +286,8 @@ class Coordinator:
             try:
                 config = self._config(sweep)
                 now = self.clock()
-                if (grid_driver.advance(self.store, sweep, config, now, self.queued) if sweep["kind"] == "grid"
+                if (grid_driver.advance(self.store, sweep, config, now, self.queued, self._depth())
+                        if sweep["kind"] == "grid"
                         else driver(sweep["kind"]).advance(self.store, sweep, config, now)):
                     self._wake()
             except StoreError:
@@ -309,7 +310,17 @@ class Coordinator:
         self.wake_publisher.put(p.WAKE)
 
     def _count_queue(self) -> None:
-        self.queued = self.store.queued_jobs(limit=QUEUE_COUNT_LIMIT)
+        """Count the queue, up to twice its depth: enough for every fair share and every chunk's turn."""
+        self.queued = self.store.queued_jobs(limit=2 * self._depth())
+
+    def _depth(self) -> int:
+        return grid_driver.queue_depth(self.asked_total)
+
+    def _note_asked(self, worker: str, jobs: int) -> None:
+        """Remember how many jobs a live worker last asked for (``jobs`` 0: it is gone)."""
+        self.asked_total += jobs - self.asked.pop(worker, 0)
+        if jobs:
+            self.asked[worker] = jobs
 
     def _liveliness_changed(self, sample: zenoh.Sample) -> None:
         worker = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -317,6 +328,7 @@ class Coordinator:
             self.workers.add(worker)
             return
         self.workers.discard(worker)
+        self._note_asked(worker, 0)
         self.stored.pop(worker, None)
         lapsed = self.store.lapse(worker=worker, reason=f"worker {worker} disappeared", now=self.clock())
         if lapsed:
@@ -333,6 +345,7 @@ class Coordinator:
         # work at a time (few messages for long jobs), but as the queue runs short each lease
         # shrinks, down to one job, so the last jobs spread over the workers rather than wait in
         # one worker's hand.
+        self._note_asked(request.worker, request.max)
         share = max(1, min(request.max, -(-self.queued // len(self.workers))))
         leases = self.store.lease(request.worker, share, self.lease_seconds, now)
         self.queued -= len(leases)

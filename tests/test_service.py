@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from coordinator import grid_driver
 from coordinator.store import Store, StoreError
 from tests.service_helpers import ROOT, Cluster, tiny_grid, wsweep
 from wcore import codec
@@ -257,6 +258,35 @@ def test_a_lease_is_at_most_a_fair_share_of_the_queue(cluster):
             answer = p.ask(cluster.session, p.KEY_LEASE, p.LeaseRequest(worker, p.MAX_BATCH).encode(), 10)
             sizes.append(len(p.LeaseReply.decode(answer.ok).grants))
         assert sizes == [10, 5, 3, 1, 1, 0]
+    finally:
+        for token in tokens:
+            token.undeclare()
+
+
+def test_the_queue_holds_what_every_worker_of_a_large_cluster_asks_for(cluster):
+    """A grid is queued a chunk at a time, to a depth of what the live workers last asked for
+    together, when that is more than LOW_WATER: a lease is at most a fair share of the queue, so a
+    shallower queue would cut every lease of a large cluster short."""
+    cluster.start_coordinator()
+    workers = [f"many-{k}" for k in range(24)]
+    depth = len(workers) * p.MAX_BATCH
+    assert grid_driver.queue_depth(depth) == depth > grid_driver.LOW_WATER + grid_driver.CHUNK
+
+    def lease(worker: str) -> int:
+        answer = p.ask(cluster.session, p.KEY_LEASE, p.LeaseRequest(worker, p.MAX_BATCH).encode(), 10)
+        return len(p.LeaseReply.decode(answer.ok).grants)
+
+    tokens = [cluster.session.liveliness().declare_token(p.worker_key(w)) for w in workers]
+    try:
+        wait_for(lambda: set(workers) <= set(cluster.service.status(None)["workers"]), 10, what="the tokens")
+        values = [round(0.001 * k, 3) for k in range(100)]
+        sweep_id = cluster.submit(tiny_grid(grid={"rewards.r1": values, "rewards.r3": values}))  # 10 000 jobs
+        assert sum(lease(worker) for worker in workers) < depth  # fair shares of the first chunks
+        wait_for(lambda: cluster.sweep_status(sweep_id)["counts"]["queued"] >= depth, 30, 0.1,
+                 what="the queue's depth")
+        time.sleep(1)  # ticks go on: the queue stops there
+        assert cluster.sweep_status(sweep_id)["counts"]["queued"] < depth + grid_driver.CHUNK
+        assert lease(workers[0]) == p.MAX_BATCH
     finally:
         for token in tokens:
             token.undeclare()
