@@ -12,7 +12,9 @@
                 of storing results (checked, stored, committed) and of queueing the grid's
                 next chunks, per job, and the bytes written to the store's files a job, for
                 300-step jobs' results and for results as large as the paper's, at 13 and at
-                256 jobs a message; and first the check of a message's results alone.
+                256 jobs a message; first the check of a message's results alone; last,
+                paper-size results at 13 a message with the coordinator idle 0.1 s before
+                each message, as between two workers' messages (its work then runs cold).
 ``startup``     ``wsweep run`` on the paper grid (one seed a point, N workers) against a bare
                 ``multiprocessing.Pool(N).map(run_job, jobs)`` over the same jobs, both timed
                 as whole processes (numba cache warm); and the shipped 3-seed grid with one
@@ -173,6 +175,9 @@ def cost(workers: int, side: int = 16, batch: int = 32) -> None:
     for size in COST_BATCHES:
         _cost("300-step jobs' results", tiny, points, size, reuse=None)
         _cost("paper-size results", paper, points, size, reuse=8)
+    # As a coordinator of two workers runs: a message every ~0.1 s, idle in between.
+    _cost("paper-size results, 0.1 s idle before each message", paper, 40 * COST_BATCHES[0], COST_BATCHES[0],
+          reuse=8, pause=0.1)
 
 
 def _check_cost(config: dict, batch: int) -> float:
@@ -195,11 +200,12 @@ def _check_cost(config: dict, batch: int) -> float:
     return 1e6 * best / batch
 
 
-def _cost(what: str, config: dict, points: int, batch: int, reuse: int | None) -> None:
+def _cost(what: str, config: dict, points: int, batch: int, reuse: int | None, pause: float = 0.0) -> None:
     """Lease every job of ``config`` and send results for them, ``batch`` a message, timing the
     coordinator's handlers.  With ``reuse``, only that many jobs are computed, and their results
     sent for the others (a grid varying rewards alone: each result fits every job, as its checks
-    go) — paper-size jobs take 50 ms each to compute."""
+    go) — paper-size jobs take 50 ms each to compute.  With ``pause``, the coordinator idles that
+    long before each message (the only points leased: ``points``), as between a few workers' messages."""
     import zenoh
 
     from coordinator.service import Coordinator
@@ -222,6 +228,7 @@ def _cost(what: str, config: dict, points: int, batch: int, reuse: int | None) -
         assert ok
         done = size = 0
         while done < points:
+            time.sleep(pause)
             started = time.process_time()
             ok, reply = coordinator.handle(p.KEY_LEASE, p.LeaseRequest("bench", batch).encode())
             spent["lease"] += time.process_time() - started
@@ -234,6 +241,7 @@ def _cost(what: str, config: dict, points: int, batch: int, reuse: int | None) -
                 done += 1
             payload = p.ResultRequest("bench", tuple(outcomes)).encode()
             size += len(payload)
+            time.sleep(pause)
             started = time.process_time()
             (answer,) = coordinator.handle_results([payload])
             spent["result"] += time.process_time() - started
