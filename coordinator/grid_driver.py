@@ -31,9 +31,9 @@ MAX_DEPTH = 65536
 def queue_depth(asked: int) -> int:
     """The queue length below which the next chunk is queued: LOW_WATER, or what the live workers
     last asked for together (``asked``: each about a batch of work, at most
-    :data:`~wire.protocol.MAX_BATCH` jobs) if that is more, up to MAX_DEPTH.  A lease is at most a fair share of
-    the queue, so a shallower queue would cut every worker's leases short, and a large cluster of
-    short jobs would wait on the coordinator's messages."""
+    :data:`~wire.protocol.MAX_BATCH` jobs) if that is more, up to MAX_DEPTH.  A lease is at most
+    a fair share of the queue, so a shallower queue would cut every worker's leases short, and a
+    large cluster of short jobs would wait on the coordinator's messages."""
     return min(MAX_DEPTH, max(LOW_WATER, asked))
 
 

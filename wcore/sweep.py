@@ -286,8 +286,9 @@ class _Texts:
         self.texts: dict[Any, str] = {}
 
     def __call__(self, ix: tuple[int, ...]) -> str:
-        text = self.texts.get(self.key(ix))
-        return text if text is not None else _kept(self.texts, self.key(ix), lambda: self.make(ix))
+        key = self.key(ix)
+        text = self.texts.get(key)
+        return text if text is not None else _kept(self.texts, key, lambda: self.make(ix))
 
 
 #: Texts of each kind a sweep keeps (a grid's chunk of 1000 points needs at most 1000 sections).
