@@ -36,6 +36,7 @@ from wsweep.cluster import LocalCluster, wait_for
 
 sys.path.insert(0, str(Path(__file__).parent))
 from service import cpu_seconds, machine  # noqa: E402
+from sessions import worker_sessions  # noqa: E402
 
 #: Seconds from the start of a run before its figures are taken (leases ramping up).
 WARM_UP = 5.0
@@ -74,14 +75,13 @@ def clients(endpoint: str, names: list[str], job_seconds: float, batch_seconds: 
             stop: multiprocessing.Event, out: multiprocessing.Queue) -> None:
     """Simulated workers ``names`` in one process until ``stop``; puts (lease round trips,
     [(time, results stored)]) on ``out``."""
-    import zenoh
+    with worker_sessions(endpoint, names) as sessions:
+        out.put(_work(sessions, [Simulated(name, job_seconds, batch_seconds) for name in names], results, stop))
 
-    from wire.zconf import ZenohOptions
 
-    options = ZenohOptions(mode="client", connect=[endpoint], multicast_scouting=False)
-    sessions = [zenoh.open(options.to_config()) for _ in names]
-    tokens = [session.liveliness().declare_token(p.worker_key(name)) for session, name in zip(sessions, names)]
-    workers = [Simulated(name, job_seconds, batch_seconds) for name in names]
+def _work(sessions: list, workers: list[Simulated], results: list[dict],
+          stop: multiprocessing.Event) -> tuple[list[float], list[tuple[float, int]]]:
+    """Each simulated worker in turn leases, finishes by the clock and reports, until ``stop``."""
     trips: list[float] = []
     stored: list[tuple[float, int]] = []
     while not stop.is_set():
@@ -108,11 +108,7 @@ def clients(endpoint: str, names: list[str], job_seconds: float, batch_seconds: 
                     acks = p.ResultReply.decode(reply.ok).acks
                     stored.append((time.time(), sum(a.status is p.Ack.STORED for a in acks)))
         time.sleep(0.001)
-    out.put((trips, stored))
-    for token in tokens:
-        token.undeclare()
-    for session in sessions:
-        session.close()
+    return trips, stored
 
 
 def paper_grid(side: int) -> dict:

@@ -15,12 +15,14 @@ same requests (``--baseline``), so the CPU per result of many sessions has its c
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import multiprocessing
 import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 from wcore import codec
@@ -33,19 +35,38 @@ sys.path.insert(0, str(Path(__file__).parent))
 from service import cpu_seconds, rss_kib, tiny_grid  # noqa: E402
 
 
-def clients(endpoint: str, first: int, count: int, until: float, out: multiprocessing.Queue) -> None:
-    """``count`` worker sessions in one process, leasing and answering until ``until``."""
+@contextlib.contextmanager
+def worker_sessions(endpoint: str, names: list[str]) -> Iterator[list]:
+    """A Zenoh client session of ``endpoint`` for each simulated worker of ``names``, each holding
+    the worker's liveliness token; all closed at the end."""
     import zenoh
 
     from wire.zconf import ZenohOptions
 
     options = ZenohOptions(mode="client", connect=[endpoint], multicast_scouting=False)
-    sessions = [zenoh.open(options.to_config()) for _ in range(count)]
+    sessions = [zenoh.open(options.to_config()) for _ in names]
+    tokens = [session.liveliness().declare_token(p.worker_key(name)) for session, name in zip(sessions, names)]
+    try:
+        yield sessions
+    finally:
+        for token in tokens:
+            token.undeclare()
+        for session in sessions:
+            session.close()
+
+
+def clients(endpoint: str, first: int, count: int, until: float, out: multiprocessing.Queue) -> None:
+    """``count`` worker sessions in one process, leasing and answering until ``until``."""
     names = [f"sim-{first + k}" for k in range(count)]
-    tokens = [s.liveliness().declare_token(p.worker_key(n)) for s, n in zip(sessions, names)]
+    with worker_sessions(endpoint, names) as sessions:
+        out.put(_work(sessions, names, until))
+
+
+def _work(sessions: list, names: list[str], until: float) -> tuple[list[float], int]:
+    """Lease and answer with each session in turn until ``until``: (lease round trips, results acknowledged)."""
     results: dict[str, dict] = {}  # one result per job spec: the coordinator's work is what is measured
     round_trips, done = [], 0
-    next_ask = [0.0] * count  # as a worker does: after an empty lease, ask again after its retry_after
+    next_ask = [0.0] * len(sessions)  # as a worker does: after an empty lease, ask again after its retry_after
     while time.time() < until:
         for k, (session, name) in enumerate(zip(sessions, names)):
             if time.monotonic() < next_ask[k]:
@@ -69,11 +90,7 @@ def clients(endpoint: str, first: int, count: int, until: float, out: multiproce
                 reply = p.ask(session, p.KEY_RESULT, p.ResultRequest(name, tuple(outcomes)).encode(), 10)
                 done += len(p.ResultReply.decode(reply.ok).acks) if reply and reply.ok else 0
         time.sleep(0.01)
-    out.put((round_trips, done))
-    for token in tokens:
-        token.undeclare()
-    for session in sessions:
-        session.close()
+    return round_trips, done
 
 
 def run(sessions: int, procs: int, jobs: int, seconds: float) -> float:
