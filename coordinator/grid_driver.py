@@ -46,33 +46,34 @@ def start(store: Store, config: SweepConfig, source: str, now: float) -> int:
     return sweep_id
 
 
-def advance(store: Store, sweep: Any, config: SweepConfig, now: float, queued: int, depth: int) -> bool:
+def advance(store: Store, sweep: Any, config: SweepConfig, now: float, queued: int, depth: int) -> int:
     """Queue the next chunk if the queue runs low (fewer than ``depth`` jobs, :func:`queue_depth`);
-    finish the sweep when every job ended.
+    finish the sweep when every job ended.  Returns the number of jobs queued.
 
     ``queued`` is the coordinator's count of the jobs waiting, all sweeps together (counted at
-    its ticks and whenever jobs are queued, less those leased since: probing the store for it
-    after every result message cost ~0.2 ms, 7 us a job).  Returns True when new jobs were queued.
+    its ticks, less those leased since and plus those queued: probing the store for it after
+    every result message cost ~0.2 ms, 7 us a job).
     """
     done_points = sweep["materialized"]
     if done_points is not None and done_points < config.n_points:
         if queued >= depth:
-            return False
+            return 0
         with store.transaction(durable=False):  # lost to a power cut, the chunk is queued again
-            _queue_chunk(store, config, sweep["id"], done_points, now)
-        return True
+            return _queue_chunk(store, config, sweep["id"], done_points, now)
     if not store.has_open_jobs(sweep["id"]):
         with store.transaction():
             store.finish_sweep(sweep["id"], now)
         log.info("sweep %d (%s) finished", sweep["id"], sweep["name"])
-    return False
+    return 0
 
 
-def _queue_chunk(store: Store, config: SweepConfig, sweep_id: int, first: int, now: float) -> None:
-    """Inside a transaction: jobs for points first .. first+CHUNK-1, and the new count."""
+def _queue_chunk(store: Store, config: SweepConfig, sweep_id: int, first: int, now: float) -> int:
+    """Inside a transaction: jobs for points first .. first+CHUNK-1, and the new count; returns the
+    number of jobs queued."""
     last = min(config.n_points, first + CHUNK)
     store.insert_jobs(sweep_id, itertools.starmap(NewJob, config.grid_jobs(first, last)), config.retries + 1, now)
     store.set_materialized(sweep_id, last)
+    return (last - first) * config.replicates
 
 
 def extend(store: Store, sweep: Any, config: SweepConfig, now: float) -> tuple[int, int]:

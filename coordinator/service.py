@@ -286,9 +286,12 @@ class Coordinator:
             try:
                 config = self._config(sweep)
                 now = self.clock()
-                if (grid_driver.advance(self.store, sweep, config, now, self.queued, self._depth())
-                        if sweep["kind"] == "grid"
-                        else driver(sweep["kind"]).advance(self.store, sweep, config, now)):
+                if sweep["kind"] == "grid":
+                    queued = grid_driver.advance(self.store, sweep, config, now, self.queued, self._depth())
+                    if queued:  # counted, not recounted: a deep queue takes milliseconds to count
+                        self.queued += queued
+                        self.wake_publisher.put(p.WAKE)
+                elif driver(sweep["kind"]).advance(self.store, sweep, config, now):
                     self._wake()
             except StoreError:
                 raise  # the store, not the sweep: tried again at the next tick
@@ -310,8 +313,8 @@ class Coordinator:
         self.wake_publisher.put(p.WAKE)
 
     def _count_queue(self) -> None:
-        """Count the queue, up to twice its depth: enough for every fair share and every chunk's turn."""
-        self.queued = self.store.queued_jobs(limit=2 * self._depth())
+        """Count the queue, up to its depth: all a chunk's turn and every fair share look at."""
+        self.queued = self.store.queued_jobs(limit=self._depth())
 
     def _depth(self) -> int:
         return grid_driver.queue_depth(self.asked_total)
