@@ -288,9 +288,8 @@ class Coordinator:
                 now = self.clock()
                 if sweep["kind"] == "grid":
                     queued = grid_driver.advance(self.store, sweep, config, now, self.queued, self._depth())
-                    if queued:  # counted, not recounted: a deep queue takes milliseconds to count
-                        self.queued += queued
-                        self.wake_publisher.put(p.WAKE)
+                    if queued:
+                        self._wake(queued)
                 elif driver(sweep["kind"]).advance(self.store, sweep, config, now):
                     self._wake()
             except StoreError:
@@ -307,9 +306,13 @@ class Coordinator:
             self.configs[sweep["id"]] = parse_sweep(json.loads(self.store.sweep(sweep["id"])["config"]))
         return self.configs[sweep["id"]]
 
-    def _wake(self) -> None:
-        """Jobs were queued: count the queue, and tell idle workers to ask now."""
-        self._count_queue()
+    def _wake(self, queued: int | None = None) -> None:
+        """Jobs were queued (``queued`` of them, if known): count the queue — or add them to the
+        count, a deep queue taking milliseconds to count — and tell idle workers to ask now."""
+        if queued is None:
+            self._count_queue()
+        else:
+            self.queued += queued
         self.wake_publisher.put(p.WAKE)
 
     def _count_queue(self) -> None:

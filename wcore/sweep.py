@@ -215,8 +215,8 @@ class _Pieces:
         """``json.dumps(dict([item]))`` without its braces, kept by the value's ``repr`` (which tells 1
         from 1.0 and 0.0 from -0.0)."""
         if type(item[1]) not in (float, int, str, bool):  # a list, say: not kept
-            return json.dumps(dict([item]))[1:-1]
-        return _kept(self.items, (item[0], repr(item[1])), lambda: json.dumps(dict([item]))[1:-1])
+            return _item_json(*item)
+        return _kept(self.items, (item[0], repr(item[1])), lambda: _item_json(*item))
 
     def section_text(self, section: str, items: list[tuple[str, Any]]) -> str:
         """The text of the section of a job whose point sets ``items`` (path, value) there."""
@@ -238,7 +238,7 @@ class _Pieces:
         text up to the seed (:meth:`SweepConfig.grid_jobs`).  Each section's and each agent's text
         is kept by the indices of the axes it depends on (at most :data:`MAX_PIECES` of each)."""
         axes = self.config.grid
-        items = [[json.dumps({path: value})[1:-1] for value in values] for path, values in axes]
+        items = [[_item_json(path, value) for value in values] for path, values in axes]
 
         def on(wanted: Callable[[str], bool]) -> list[int]:
             return [i for i, (path, _) in enumerate(axes) if wanted(path)]
@@ -293,6 +293,11 @@ class _Texts:
 
 #: Texts of each kind a sweep keeps (a grid's chunk of 1000 points needs at most 1000 sections).
 MAX_PIECES = 4096
+
+
+def _item_json(path: str, value: Any) -> str:
+    """``json.dumps({path: value})`` without its braces: one item of a point's params text."""
+    return json.dumps({path: value})[1:-1]
 
 
 def _kept(texts: dict[Any, str], key: Any, make: Callable[[], str]) -> str:
