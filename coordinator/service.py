@@ -35,6 +35,7 @@ from __future__ import annotations
 import collections
 import json
 import logging
+import math
 import queue
 import threading
 import time
@@ -96,6 +97,7 @@ class Coordinator:
         self.asked_total = 0  # their sum: the queue's depth (_depth)
         self.lock: CoordinatorLock | None = None
         self._grace_until: float | None = None  # until then, leases of workers not seen yet are kept
+        self._deadlines_from = -math.inf  # no lease held ends before this: see tick
         self.stopping = threading.Event()
         self.ready = threading.Event()
         self.store: Store | None = None
@@ -257,7 +259,13 @@ class Coordinator:
         """Periodic work: end leases past their deadline, advance and finish sweeps."""
         oldest = self._oldest_waiting()
         cutoff = now if oldest is None else min(now, oldest)  # a renewal that came in time is applied first
-        lapsed = self.store.lapse(expired_before=cutoff, reason="lease timed out", now=now)
+        lapsed = []
+        # Leasing is the one way a deadline is set while the coordinator serves its store (a renewal
+        # only puts one off), so the leased jobs (all of a large cluster's) are read for theirs only
+        # once the earliest can have passed: every ~20 s, not at each tick.
+        if cutoff > self._deadlines_from:
+            lapsed = self.store.lapse(expired_before=cutoff, reason="lease timed out", now=now)
+            self._deadlines_from = self.store.earliest_deadline()
         if self._grace_until is not None and now >= self._grace_until:
             lapsed += self._lapse_unseen(now)
             self._grace_until = None
@@ -355,6 +363,8 @@ class Coordinator:
         share = max(1, min(request.max, -(-self.queued // len(self.workers))))
         leases = self.store.lease(request.worker, share, self.lease_seconds, now)
         self.queued -= len(leases)
+        if leases:
+            self._deadlines_from = min(self._deadlines_from, now + self.lease_seconds)
         retry_after = 0.0
         if not leases:
             ready = self.store.next_ready_time()

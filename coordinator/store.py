@@ -14,6 +14,7 @@ import base64
 import fcntl
 import itertools
 import json
+import math
 import os
 import socket
 import sqlite3
@@ -161,6 +162,10 @@ OPEN = (JobState.QUEUED, JobState.LEASED)
 #: The state a job waits in when it goes back: paused if its sweep is paused, else queued
 #: (an SQL expression over ``jobs.sweep_id``; parameters: SweepState.PAUSED, JobState.PAUSED, JobState.QUEUED).
 _WAITING = "CASE (SELECT state FROM sweeps WHERE id = jobs.sweep_id) WHEN ? THEN ? ELSE ? END"
+#: The job a lease was made for, found by the lease's attempt (the attempts' primary key): without
+#: it, a lease is looked for among all its worker's leased jobs, and renewing a worker's L leases
+#: reads L * L rows (an SQL condition; parameter: the lease).
+_BY_LEASE = "id = (SELECT job_id FROM attempts WHERE lease = ?)"
 
 
 class StoreError(RuntimeError):
@@ -671,8 +676,8 @@ class Store:
         with self.transaction(durable=False) as db:
             for lease in leases:
                 cur = db.execute(
-                    "UPDATE jobs SET deadline = ? WHERE lease = ? AND worker = ? AND state = ?",
-                    (now + lease_seconds, lease, worker, JobState.LEASED),
+                    f"UPDATE jobs SET deadline = ? WHERE {_BY_LEASE} AND lease = ? AND worker = ? AND state = ?",
+                    (now + lease_seconds, lease, lease, worker, JobState.LEASED),
                 )
                 if cur.rowcount == 0:
                     lost.append(lease)
@@ -682,6 +687,11 @@ class Store:
         """The workers holding leases now, with how many each holds."""
         return dict(self.db.execute("SELECT worker, COUNT(*) FROM jobs WHERE state = ? GROUP BY worker",
                                     (JobState.LEASED,)).fetchall())
+
+    def earliest_deadline(self) -> float:
+        """The earliest deadline of the leases held now (infinity if none is held)."""
+        row = self.db.execute("SELECT MIN(deadline) FROM jobs WHERE state = ?", (JobState.LEASED,)).fetchone()
+        return math.inf if row[0] is None else row[0]
 
     def next_ready_time(self) -> float | None:
         """When the next queued job becomes ready (its backoff ends), if any is queued."""
@@ -695,9 +705,9 @@ class Store:
         with self.transaction(durable=False) as db:
             for lease in leases:
                 cur = db.execute(
-                    f"UPDATE jobs SET state = {_WAITING}, lease = NULL, worker = NULL, deadline = NULL,"
-                    " attempts = attempts - 1, updated = ? WHERE lease = ? AND worker = ? AND state = ?",
-                    (SweepState.PAUSED, JobState.PAUSED, JobState.QUEUED, now, lease, worker, JobState.LEASED),
+                    f"UPDATE jobs SET state = {_WAITING}, lease = NULL, worker = NULL, deadline = NULL, attempts ="
+                    f" attempts - 1, updated = ? WHERE {_BY_LEASE} AND lease = ? AND worker = ? AND state = ?",
+                    (SweepState.PAUSED, JobState.PAUSED, JobState.QUEUED, now, lease, lease, worker, JobState.LEASED),
                 )
                 if cur.rowcount:
                     released += 1
