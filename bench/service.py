@@ -15,6 +15,9 @@
                 256 jobs a message; first the check of a message's results alone; last,
                 paper-size results at 13 a message with the coordinator idle 0.1 s before
                 each message, as between two workers' messages (its work then runs cold).
+``leases``      what holding many leases costs the coordinator (its handlers in this process, as
+                ``cost``): W workers holding L leases each, up to 36 600 held: renewing them, a
+                tick, and the scan for lapsed deadlines a tick makes once one can have passed.
 ``startup``     ``wsweep run`` on the paper grid (one seed a point, N workers) against a bare
                 ``multiprocessing.Pool(N).map(run_job, jobs)`` over the same jobs, both timed
                 as whole processes (numba cache warm); and the shipped 3-seed grid with one
@@ -30,7 +33,7 @@ coordinator can feed.
 Every part runs a real coordinator process and real worker processes over Zenoh
 on 127.0.0.1 (scouting off), as the tests do.
 
-    python bench/service.py [efficiency|throughput|cost|memory|startup|all] [--workers 2] [--batch-seconds S]
+    python bench/service.py [efficiency|throughput|cost|leases|memory|startup|all] [--workers 2] [--batch-seconds S]
                             [--whole]
 """
 
@@ -257,6 +260,66 @@ def _cost(what: str, config: dict, points: int, batch: int, reuse: int | None, p
           f"written {written / points / 1024:.1f} KB a job")
 
 
+#: (leases a worker holds, workers) for ``leases``: up to 36 600 leases held at once.
+LEASE_HOLDINGS = ((10, 100), (100, 100), (256, 100), (1000, 20))
+
+
+def leases(workers: int) -> None:
+    """What holding many leases costs the coordinator: its handlers called in this process on a real
+    store (``workers`` is not used), each of W workers holding L leases: renewing them (each worker
+    renews all its leases every lease_seconds / 3), a tick (four a second), and the scan of the leased
+    jobs for lapsed deadlines that a tick makes once the earliest deadline can have passed."""
+    import zenoh
+
+    from coordinator.service import Coordinator
+    from wire import protocol as p
+    from wire.zconf import ZenohOptions
+
+    side = 250
+    values = [round(0.1 + 0.9 * k / (side - 1), 9) for k in range(side)]
+    config = tiny_grid(training={"q_steps": 100, "w_steps": 100, "test_steps": 100},
+                       grid={"rewards.r1": values, "rewards.r3": values})
+    options = ZenohOptions(mode="peer", multicast_scouting=False)
+    with tempfile.TemporaryDirectory() as tmp, zenoh.open(options.to_config()) as session:
+        coordinator = Coordinator(f"{tmp}/sweeps.db", options)
+        coordinator.store = Store(coordinator.db_path, create=True)
+        coordinator.wake_publisher = session.declare_publisher(p.KEY_WAKE)
+        ok, _ = coordinator.handle(p.KEY_SUBMIT, p.SubmitRequest(yaml.safe_dump(config)).encode())
+        assert ok
+        for held, count in LEASE_HOLDINGS:
+            names = [f"{held}-{k}" for k in range(count)]
+            coordinator.workers.update(names)
+            grants = {}
+            for name in names:
+                grants[name] = []
+                while len(grants[name]) < held:
+                    coordinator.advance_sweeps()
+                    want = min(p.MAX_BATCH, held - len(grants[name]))
+                    ok, reply = coordinator.handle(p.KEY_LEASE, p.LeaseRequest(name, want).encode())
+                    assert ok, reply
+                    grants[name] += [grant.lease for grant in p.LeaseReply.decode(reply).grants]
+            started = time.process_time()
+            for name in names:
+                for k in range(0, held, p.MAX_BATCH):
+                    request = p.RenewRequest(name, tuple(grants[name][k:k + p.MAX_BATCH]))
+                    ok, reply = coordinator.handle(p.KEY_RENEW, request.encode())
+                    assert ok and not p.RenewReply.decode(reply).lost
+            renew = (time.process_time() - started) / (held * count)
+            now = coordinator.clock()
+            coordinator.tick(now)
+            started = time.process_time()
+            for _ in range(20):
+                coordinator.tick(now)
+            tick = (time.process_time() - started) / 20
+            started = time.process_time()
+            coordinator.store.lapse(expired_before=now, reason="bench", now=now)
+            scan = time.process_time() - started
+            print(f"leases: {count} workers holding {held} each ({sum(coordinator.store.leases_held().values())} "
+                  f"held): renewing them {1e6 * renew:.1f} us a lease; a tick {1e3 * tick:.2f} ms; the scan for "
+                  f"lapsed deadlines {1e3 * scan:.2f} ms")
+        coordinator.store.close()
+
+
 def written_bytes() -> int:
     """Bytes this process has written so far (``wchar`` of /proc/self/io: every write call's)."""
     return int(dict(line.split(": ") for line in Path("/proc/self/io").read_text().splitlines())["wchar"])
@@ -413,7 +476,7 @@ def startup(workers: int, repeat: int = 3) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("part", nargs="?", default="all",
-                        choices=["efficiency", "throughput", "cost", "memory", "startup", "all"])
+                        choices=["efficiency", "throughput", "cost", "leases", "memory", "startup", "all"])
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--batch-seconds", help="the workers' --batch-seconds (default: theirs)")
     parser.add_argument("--whole", action="store_true",
@@ -422,7 +485,7 @@ def main() -> None:
     global BATCH_SECONDS
     BATCH_SECONDS = args.batch_seconds
     print(f"machine: {machine()}")
-    for part in ("efficiency", "throughput", "cost", "memory", "startup"):
+    for part in ("efficiency", "throughput", "cost", "leases", "memory", "startup"):
         if args.part in (part, "all"):
             globals()[part](args.workers, **({"whole": args.whole} if part == "memory" else {}))
 
