@@ -27,8 +27,8 @@ def wsweep(*args: str, timeout: float = 120, check: bool = False, **kw: Any) -> 
 class Cluster(LocalCluster):
     """The tests' cluster: its store and every process's log in ``tmp``, run from the project root."""
 
-    def __init__(self, tmp: Path, lease_seconds: float = 30.0):
-        super().__init__(tmp / "sweeps.db", log_dir=tmp, lease_seconds=lease_seconds, cwd=ROOT)
+    def __init__(self, tmp: Path, lease_seconds: float = 30.0, namespace: str | None = None):
+        super().__init__(tmp / "sweeps.db", log_dir=tmp, lease_seconds=lease_seconds, cwd=ROOT, namespace=namespace)
         self.tmp = tmp
 
 

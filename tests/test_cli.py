@@ -30,3 +30,12 @@ def test_an_unknown_command_is_a_usage_error():
     proc = wsweep("frobnicate")
     assert proc.returncode == 2
     assert "invalid choice" in proc.stderr
+
+
+@pytest.mark.parametrize("command", [["coordinator", "--db", "never.db"], ["worker"]])
+@pytest.mark.parametrize("name", ["lab/**", "lab//a", "lab a", "x" * 101])
+def test_a_bad_namespace_is_refused_naming_the_flag(command, name, tmp_path):
+    proc = wsweep(*command, "--namespace", name, cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert "error: --namespace: expects key chunks" in proc.stderr
+    assert not (tmp_path / "never.db").exists()

@@ -10,6 +10,8 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
+import zenoh
 
 from coordinator import grid_driver
 from coordinator.store import Store, StoreError
@@ -18,6 +20,8 @@ from wcore import codec
 from wcore.job import Job, Result
 from wcore.train import run_job
 from wire import protocol as p
+from wire.zconf import ZenohOptions
+from wsweep.client import RemoteService, ServiceError
 from wsweep.cluster import wait_for
 
 pytestmark = pytest.mark.cluster
@@ -312,3 +316,52 @@ def test_a_worker_told_a_longer_batch_leases_and_reports_in_fewer_messages(clust
         messages[batch] = (len(leases), len({row["stored"] for row in rows}))  # (lease requests, result messages)
     # (the first job is timed alone, and with the kernel's loading; the batch grows as jobs are timed)
     assert messages["0.1"][0] >= 2 * messages["2"][0] and messages["0.1"][1] >= 2 * messages["2"][1], messages
+
+
+def test_two_coordinators_on_one_router_network_keep_apart_by_namespace(tmp_path):
+    """Coordinator B's router links to A's (``--connect``), each with a namespace of its own. A worker
+    of each joins through the other's router, and a user submits to each through the other's: yet
+    each coordinator sees its own worker alone, and each store holds its own sweep, every job done
+    once by its own worker, bit-identical."""
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    a, b = Cluster(tmp_path / "a", namespace="lab-a"), Cluster(tmp_path / "b", namespace="lab-b")
+    sessions = []
+    try:
+        a.start_coordinator()
+        b.start_coordinator("--connect", a.endpoint)
+        sweeps = {}
+        for mine, other, values in ((a, b, [0.3, 0.7]), (b, a, [0.2, 0.4, 0.6])):
+            mine.workers.append(mine.spawn(["worker", "--connect", other.endpoint, "--no-multicast-scouting",
+                                            "--namespace", mine.namespace, "--procs", "1", "-v"], "worker.log"))
+            options = ZenohOptions(mode="client", connect=[other.endpoint], multicast_scouting=False,
+                                   namespace=mine.namespace)
+            sessions.append(zenoh.open(options.to_config()))
+            through_other = RemoteService(sessions[-1], timeout=10)
+            wait_for(lambda service=through_other: _answers(service), 30, 0.1,
+                     what="the coordinator through the other's router")
+            text = yaml.safe_dump(tiny_grid(grid={"rewards.r1": values}))
+            sweeps[mine.namespace] = (through_other.submit(text, "tiny.yaml", [])["sweep_id"], len(values))
+        for mine in (a, b):
+            sweep_id, jobs = sweeps[mine.namespace]
+            assert mine.wait_done(sweep_id, 60)["counts"]["done"] == jobs
+            (worker,) = mine.service.status(None)["workers"]
+            with Store(mine.db, readonly=True) as store:
+                assert [s["id"] for s in store.sweeps()] == [sweep_id]
+                assert [(x["worker"], x["outcome"]) for x in store.attempts()] == [(worker, "stored")] * jobs
+                rows = store.jobs_with_results(sweep_id)
+            for row in rows:
+                expected = run_job(Job.from_dict(json.loads(row["spec"])))
+                assert codec.stored_result(row["body"], row["arrays"]).science() == expected.science()
+    finally:
+        for session in sessions:
+            session.close()
+        a.close()
+        b.close()
+
+
+def _answers(service: RemoteService) -> bool:
+    try:
+        return service.status(None) is not None
+    except ServiceError:
+        return False

@@ -183,6 +183,25 @@ def test_a_sweep_runs_with_the_role_files_only(secure):
     assert "Best foragers" in text
 
 
+def test_a_namespaced_coordinator_admits_its_roles_under_its_namespace_only(tmp_path):
+    """``--namespace lab-a``: the access-control rules are keyed under it and the role files carry it,
+    so a worker and a user with the role files alone run a sweep; the same user's file asking in
+    another namespace, or in none, reaches nothing (its keys match no rule)."""
+    c = OpenCluster(tmp_path)
+    try:
+        c.start_coordinator("--namespace", "lab-a")
+        assert json.loads((c.secrets / "worker.json5").read_text())["namespace"] == "lab-a"
+        c.start_worker()
+        sweep = c.submit(tiny_grid(grid={"rewards.r1": [0.3, 0.7]}))
+        assert c.wait_done(sweep, 60)["counts"]["done"] == 2
+        assert "Best foragers" in wsweep("results", str(sweep), *c.role_args("user"), check=True).stdout
+        for elsewhere in (("--namespace", "lab-b"), ("--cfg", "namespace:null")):
+            out = wsweep("status", *c.role_args("user"), *elsewhere)
+            assert out.returncode == 1 and "no coordinator answered" in out.stderr, (elsewhere, out.stderr)
+    finally:
+        c.close()
+
+
 def test_insecure_runs_open_and_says_so(tmp_path):
     c = OpenCluster(tmp_path)
     try:

@@ -20,6 +20,10 @@ coordinator can declare a queryable (no query hijack), publish, sniff with a
 wildcard subscription, or see other workers' tokens; a client without valid
 credentials cannot connect at all.  A denied query ends at once with no reply.
 Denial needs egress rules too: replies and the wake puts leave the router.
+
+A coordinator given a namespace (``--namespace lab-a``) keys its rules under it
+(``lab-a/wsweep/lease``: Zenoh checks the keys as they travel, prefixed), and its
+role files carry it, so its workers and users join it with ``-c FILE`` alone.
 """
 
 from __future__ import annotations
@@ -38,11 +42,14 @@ WORKER_QUERIES = (p.KEY_LEASE, p.KEY_RENEW, p.KEY_RESULT, p.KEY_RELEASE)
 USER_QUERIES = (p.KEY_SUBMIT, p.KEY_STATUS, p.KEY_RESULTS, p.KEY_JOB, p.KEY_MANAGE, p.KEY_EXTEND)
 
 
-def access_control() -> dict[str, Any]:
-    """Zenoh's ``access_control`` section for the coordinator's router: each role its part."""
+def access_control(namespace: str | None = None) -> dict[str, Any]:
+    """Zenoh's ``access_control`` section for the coordinator's router: each role its part (of the
+    keys under ``namespace``, if given)."""
+    prefix = "" if namespace is None else f"{namespace}/"
 
     def rule(rule_id: str, flow: str, message: str, keys: tuple[str, ...]) -> dict[str, Any]:
-        return {"id": rule_id, "permission": "allow", "flows": [flow], "messages": [message], "key_exprs": list(keys)}
+        return {"id": rule_id, "permission": "allow", "flows": [flow], "messages": [message],
+                "key_exprs": [prefix + key for key in keys]}
 
     return {
         "enabled": True,
@@ -79,12 +86,13 @@ class Credentials:
         return self.directory / "credentials.txt"
 
 
-def ensure_credentials(directory: str | Path) -> Credentials:
+def ensure_credentials(directory: str | Path, namespace: str | None = None) -> Credentials:
     """The credentials in ``directory``, made there (mode 0700, files 0600) if they are not yet.
 
     The passwords are made once and kept: restarting the coordinator keeps every worker's and
-    user's file valid.  The coordinator's own file is written anew at every start, so its
-    access control is always this wsweep's.
+    user's file valid.  The files are written anew at every start from them and ``namespace``
+    (the same text while it stays the same), so the coordinator's access control is always this
+    wsweep's, and the role files name the coordinator's namespace.
     """
     creds = Credentials(Path(directory).resolve())
     creds.directory.mkdir(mode=0o700, parents=True, exist_ok=True)
@@ -93,24 +101,23 @@ def ensure_credentials(directory: str | Path) -> Credentials:
     if set(passwords) != set(ROLES):
         passwords = {role: secrets.token_urlsafe(24) for role in ROLES}
         _write_private(creds.dictionary, "".join(f"{role}:{passwords[role]}\n" for role in ROLES))
-        for role in ("worker", "user"):  # files made for other passwords are of no use now
-            creds.config(role).unlink(missing_ok=True)
     router = {
         "mode": "router",
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         "transport": {"auth": {"usrpwd": {"user": "coordinator", "password": passwords["coordinator"],
                                           "dictionary_file": str(creds.dictionary)}}},
-        "access_control": access_control(),
+        "access_control": access_control(namespace),
     }
     _write_private(creds.config("coordinator"), json.dumps(router, indent=2) + "\n")
+    named = {} if namespace is None else {"namespace": namespace}
     for role in ("worker", "user"):
-        if not creds.config(role).exists():
-            client = {
-                "mode": "client",
-                "scouting": {"multicast": {"enabled": False}},
-                "transport": {"auth": {"usrpwd": {"user": role, "password": passwords[role]}}},
-            }
-            _write_private(creds.config(role), json.dumps(client, indent=2) + "\n")
+        client = {
+            "mode": "client",
+            "scouting": {"multicast": {"enabled": False}},
+            "transport": {"auth": {"usrpwd": {"user": role, "password": passwords[role]}}},
+            **named,
+        }
+        _write_private(creds.config(role), json.dumps(client, indent=2) + "\n")
     return creds
 
 

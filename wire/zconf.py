@@ -4,7 +4,8 @@ zenoh-python examples (``examples/common/common.py``).
 ``-e/--connect ENDPOINT`` and ``-l/--listen ENDPOINT`` (repeatable),
 ``-c/--config FILE`` (any Zenoh config file: TLS, user/password, access control),
 ``--cfg KEY:VALUE`` (one JSON5 value at a config path, repeatable),
-``-m/--mode`` and ``--no-multicast-scouting``.
+``-m/--mode``, ``--no-multicast-scouting``, and ``--namespace NAME``: Zenoh's key prefix,
+which keeps one coordinator's traffic apart from another's on a shared router network.
 """
 
 from __future__ import annotations
@@ -12,12 +13,26 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import re
 from dataclasses import dataclass, field
 
 import zenoh
 
 from wcore.validate import JobError
 from wire.protocol import MAX_REQUEST_BYTES
+
+#: A namespace: key chunks of letters, digits, ``_``, ``-`` and ``.``, joined by ``/`` (no
+#: wildcard, nothing Zenoh reads specially), at most 100 characters.
+NAMESPACE = re.compile(r"[A-Za-z0-9_.-]+(/[A-Za-z0-9_.-]+)*")
+MAX_NAMESPACE = 100
+
+
+def check_namespace(name: str) -> str:
+    """``name`` if it is a namespace (:data:`NAMESPACE`); else a JobError naming ``--namespace``."""
+    if len(name) > MAX_NAMESPACE or not NAMESPACE.fullmatch(name):
+        raise JobError("--namespace", f"expects key chunks of letters, digits, '_', '-' and '.' joined by '/', "
+                       f"at most {MAX_NAMESPACE} characters, got {name!r:.120}")
+    return name
 
 
 @dataclass
@@ -32,6 +47,8 @@ class ZenohOptions:
     multicast_scouting: bool = True
     wait_for_router: bool = False
     """Keep trying to connect at start (a worker started before its coordinator waits for it)."""
+    namespace: str | None = None
+    """Zenoh's namespace: a prefix to every key this session sends, stripped from every key it gets."""
 
     def to_config(self) -> zenoh.Config:
         """The zenoh.Config these options describe; a bad value raises JobError naming the flag."""
@@ -55,6 +72,8 @@ class ZenohOptions:
             # A router (the coordinator) need not wait for scouting answers before it serves: its
             # clients come to it. Zenoh's default waits 500 ms on every start.
             settings.append(("scouting/delay", "0", "--mode router"))
+        if self.namespace is not None:
+            settings.append(("namespace", json.dumps(check_namespace(self.namespace)), "--namespace"))
         if self.connect:
             settings.append(("connect/endpoints", json.dumps(self.connect), "--connect"))
         if self.listen:
@@ -114,6 +133,11 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser, listen: bool = True) ->
     group.add_argument(
         "--no-multicast-scouting", action="store_true", help="do not look for peers by multicast scouting"
     )
+    group.add_argument(
+        "--namespace", metavar="NAME",
+        help="a prefix to every key (Zenoh's namespace), e.g. lab-a: one coordinator's traffic kept apart from "
+        "others' on one Zenoh router network; give its workers and users the same",
+    )
 
 
 def options_from_args(args: argparse.Namespace) -> ZenohOptions:
@@ -124,4 +148,5 @@ def options_from_args(args: argparse.Namespace) -> ZenohOptions:
         config_file=args.zenoh_config,
         cfg=list(args.cfg),
         multicast_scouting=not args.no_multicast_scouting,
+        namespace=None if args.namespace is None else check_namespace(args.namespace),
     )

@@ -59,15 +59,17 @@ class LocalCluster:
     ``log_dir``: each process writes its output to a file there (``logs()``
     reads them back); None: the children log to this process's stderr.
     ``verbosity``: the children's logging flags (``-v``, ``-q`` or none).
+    ``namespace``: every process's Zenoh namespace (``--namespace``), if any.
     """
 
     def __init__(self, db: str | Path, *, log_dir: str | Path | None = None, lease_seconds: float = 30.0,
-                 verbosity: tuple[str, ...] = ("-v",), cwd: str | Path | None = None):
+                 verbosity: tuple[str, ...] = ("-v",), cwd: str | Path | None = None, namespace: str | None = None):
         self.db = str(db)
         self.log_dir = Path(log_dir) if log_dir is not None else None
         self.lease_seconds = lease_seconds
         self.verbosity = list(verbosity)
         self.cwd = cwd
+        self.namespace = namespace
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.coordinator: subprocess.Popen | None = None
@@ -81,10 +83,15 @@ class LocalCluster:
     @property
     def connect_args(self) -> list[str]:
         """The flags that make a wsweep command talk to this cluster."""
-        return ["--connect", self.endpoint, "--no-multicast-scouting"]
+        return ["--connect", self.endpoint, "--no-multicast-scouting", *self._named]
+
+    @property
+    def _named(self) -> list[str]:
+        return [] if self.namespace is None else ["--namespace", self.namespace]
 
     def client_options(self) -> ZenohOptions:
-        return ZenohOptions(mode="client", connect=[self.endpoint], multicast_scouting=False, wait_for_router=True)
+        return ZenohOptions(mode="client", connect=[self.endpoint], multicast_scouting=False, wait_for_router=True,
+                            namespace=self.namespace)
 
     def spawn(self, args: list[str], log: str, module: str = "wsweep") -> subprocess.Popen:
         """Start ``python -m module *args`` as a child in a session of its own."""
@@ -98,7 +105,7 @@ class LocalCluster:
     def start_coordinator(self, *extra: str, wait: bool = True) -> subprocess.Popen:
         """Start (or restart) the coordinator; with ``wait``, until it answers."""
         self.coordinator = self.spawn(
-            ["coordinator", "--listen", self.endpoint, "--no-multicast-scouting", "--db", self.db,
+            ["coordinator", "--listen", self.endpoint, "--no-multicast-scouting", *self._named, "--db", self.db,
              "--lease-seconds", str(self.lease_seconds), "--parent", str(os.getpid()), *self.verbosity, *extra],
             "coordinator.log",
         )

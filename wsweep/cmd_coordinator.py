@@ -26,7 +26,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "Listening beyond loopback, it is secure by default: it makes one credential per role (worker, user) "
         "as Zenoh config files in a private directory next to the store (--secrets), admits only those, and "
         "lets each role do only its part (Zenoh access control). It prints how to start workers and users "
-        "elsewhere. --insecure runs it open; -c FILE runs it with your own Zenoh config instead.",
+        "elsewhere. --insecure runs it open; -c FILE runs it with your own Zenoh config instead. Coordinators "
+        "on one Zenoh router network (each may --connect to another's endpoint) keep apart by a --namespace "
+        "each, their workers and users given the same (secure, the role files carry it; with -c FILE, key your "
+        "own access-control rules under it).",
         epilog="example: wsweep coordinator --listen tcp/0.0.0.0:7447 --db sweeps.db",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -50,14 +53,14 @@ def run(args: argparse.Namespace) -> int:
     exposed = [endpoint for endpoint in options.listen if not is_loopback(endpoint)]
     creds = None
     if exposed and not args.insecure and options.config_file is None:
-        creds = ensure_credentials(args.secrets or f"{args.db}.secrets")
+        creds = ensure_credentials(args.secrets or f"{args.db}.secrets", options.namespace)
         options = dataclasses.replace(options, config_file=str(creds.config("coordinator")))
     coordinator = Coordinator(args.db, options, lease_seconds=args.lease_seconds)
     signal.signal(signal.SIGTERM, lambda *_: coordinator.stop())
     if args.parent is not None:
         watch_parent(args.parent, coordinator.stop)
     print(f"wsweep coordinator: store {args.db}, listening on {', '.join(options.listen)}", flush=True)
-    for line in _how_to_join(options.listen, creds):
+    for line in _how_to_join(options.listen, creds, options.namespace):
         print(line, flush=True)
     if exposed and args.insecure:
         log.warning("listening on %s with no authentication (--insecure): anyone who reaches the port may "
@@ -69,16 +72,18 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _how_to_join(listen: list[str], creds: Credentials | None) -> list[str]:
-    """What to run on other machines to join: one line per endpoint and role."""
+def _how_to_join(listen: list[str], creds: Credentials | None, namespace: str | None) -> list[str]:
+    """What to run on other machines to join: one line per endpoint and role (the role files name
+    the namespace; without them it is said)."""
     lines = []
+    named = "" if namespace is None else f" --namespace {namespace}"
     if creds is not None:
         lines.append(f"secure: only holders of the role files in {creds.directory} may connect (copy them over)")
     for endpoint in listen:
         scheme, _, address = endpoint.partition("/")
         where = f"{scheme}/{address.replace('0.0.0.0', 'THIS-HOST').replace('[::]', 'THIS-HOST')}"
         if creds is None:
-            lines.append(f"connect workers with:  wsweep worker --connect {where}")
+            lines.append(f"connect workers with:  wsweep worker --connect {where}{named}")
         else:
             lines.append(f"connect workers with:  wsweep worker --connect {where} -c {creds.config('worker')}")
             lines.append(f"connect users with:    wsweep status --connect {where} -c {creds.config('user')}")
