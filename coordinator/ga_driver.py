@@ -35,15 +35,15 @@ def start(store: Store, config: SweepConfig, source: str, now: float) -> int:
     return sweep_id
 
 
-def advance(store: Store, sweep: Any, config: SweepConfig, now: float) -> bool:
+def advance(store: Store, sweep: Any, config: SweepConfig, now: float) -> int:
     """Complete the current generation if all its jobs ended, and breed the next.
 
-    Returns True when new jobs were queued.
+    Returns the number of jobs queued.
     """
     current = store.generations(sweep["id"])[-1]
     points = json.loads(current["points"])
     if current["fitness"] is not None or store.open_points(sweep["id"], points):
-        return False
+        return 0
     # statistics.fmean sums exactly: the mean does not depend on the order results came in.
     by_point = {point: statistics.fmean(values) for point, values in store.point_fitness(sweep["id"]).items()}
     fitness = [by_point.get(point) for point in points]
@@ -58,9 +58,9 @@ def advance(store: Store, sweep: Any, config: SweepConfig, now: float) -> bool:
         if g + 1 >= config.ga.generations:
             store.finish_sweep(sweep["id"], now)
             log.info("GA sweep %d finished after %d generations", sweep["id"], g + 1)
-            return False
-        queued = _breed_next(store, config, sweep["id"], g, current["population"], fitness, now)
-    return queued > 0
+            return 0
+        genomes = _breed_next(store, config, sweep["id"], g, current["population"], fitness, now)
+    return genomes * config.replicates
 
 
 def extend(store: Store, sweep: Any, config: SweepConfig, now: float) -> int:
@@ -78,7 +78,8 @@ def extend(store: Store, sweep: Any, config: SweepConfig, now: float) -> int:
 
 def _breed_next(store: Store, config: SweepConfig, sweep_id: int, g: int, population_json: str,
                 fitness: list[float | None], now: float) -> int:
-    """Inside a transaction: generation ``g + 1`` bred from generation ``g`` and queued."""
+    """Inside a transaction: generation ``g + 1`` bred from generation ``g`` and queued; returns its
+    genomes not seen before (each queued ``replicates`` times)."""
     known = [f for f in fitness if f is not None]
     worst = min(known) if known else 0.0
     population = [tuple(genome) for genome in json.loads(population_json)]
@@ -86,9 +87,9 @@ def _breed_next(store: Store, config: SweepConfig, sweep_id: int, g: int, popula
         population, [worst if f is None else f for f in fitness], config.ga, None,
         ga.generation_rng(config.ga.seed, g + 1),
     )
-    queued = _insert_generation(store, config, sweep_id, g + 1, children, now)
-    log.info("GA sweep %d: generation %d bred, %d new genomes", sweep_id, g + 1, queued)
-    return queued
+    fresh = _insert_generation(store, config, sweep_id, g + 1, children, now)
+    log.info("GA sweep %d: generation %d bred, %d new genomes", sweep_id, g + 1, fresh)
+    return fresh
 
 
 def _insert_generation(store: Store, config: SweepConfig, sweep_id: int, g: int,

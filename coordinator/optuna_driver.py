@@ -47,10 +47,10 @@ def start(store: Store, config: SweepConfig, source: str, now: float) -> int:
     return sweep_id
 
 
-def advance(store: Store, sweep: Any, config: SweepConfig, now: float) -> bool:
+def advance(store: Store, sweep: Any, config: SweepConfig, now: float) -> int:
     """Tell the current batch once all its jobs ended, and ask the next (or finish the sweep).
 
-    Returns True when new jobs were queued.  Raises :class:`wcore.study.ReplayError` if the stored
+    Returns the number of jobs queued.  Raises :class:`wcore.study.ReplayError` if the stored
     trials cannot be replayed (a store from another Optuna version), which fails the sweep.
     """
     key = (store.path, sweep["id"])
@@ -58,7 +58,7 @@ def advance(store: Store, sweep: Any, config: SweepConfig, now: float) -> bool:
     batch = current[0]["batch"]
     points = sorted({t["point"] for t in current})
     if store.open_points(sweep["id"], points):
-        return False
+        return 0
     scores = store.point_scores(sweep["id"], points)
     values = {t["number"]: _values(config, scores.get(t["point"])) for t in current}
     try:
@@ -72,16 +72,16 @@ def advance(store: Store, sweep: Any, config: SweepConfig, now: float) -> bool:
             if n == 0:
                 store.finish_sweep(sweep["id"], now)
             else:
-                queued = _insert_batch(store, config, sweep["id"], batch + 1, trials, asked, now)
+                fresh = _insert_batch(store, config, sweep["id"], batch + 1, trials, asked, now)
     except BaseException:
         _studies.pop(key, None)  # the live study is ahead of the store: rebuild it from the store next time
         raise
     if n == 0:
         del _studies[key]
         log.info("Optuna sweep %d finished: %d trials, %d genomes", sweep["id"], trials, genomes)
-        return False
-    log.info("Optuna sweep %d: batch %d asked, %d new genomes", sweep["id"], batch + 1, queued)
-    return queued > 0
+        return 0
+    log.info("Optuna sweep %d: batch %d asked, %d new genomes", sweep["id"], batch + 1, fresh)
+    return fresh * config.replicates
 
 
 def _live_study(store: Store, sweep_id: int, config: SweepConfig, n_trials: int) -> optuna.Study:

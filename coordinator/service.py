@@ -294,12 +294,12 @@ class Coordinator:
             try:
                 config = self._config(sweep)
                 now = self.clock()
-                if sweep["kind"] == "grid":
+                if sweep["kind"] == "grid":  # a chunk at a time, as deep as the workers ask
                     queued = grid_driver.advance(self.store, sweep, config, now, self.queued, self._depth())
-                    if queued:
-                        self._wake(queued)
-                elif driver(sweep["kind"]).advance(self.store, sweep, config, now):
-                    self._wake()
+                else:
+                    queued = driver(sweep["kind"]).advance(self.store, sweep, config, now)
+                if queued:
+                    self._wake(queued)
             except StoreError:
                 raise  # the store, not the sweep: tried again at the next tick
             except Exception:
