@@ -16,12 +16,13 @@
                 paper-size results at 13 a message with the coordinator idle 0.1 s before
                 each message, as between two workers' messages (its work then runs cold).
 ``leases``      what holding many leases costs the coordinator (its handlers in this process, as
-                ``cost``): W workers holding L leases each, up to 36 600 held: renewing them, a
+                ``cost``): W workers holding L leases each, up to 56 600 held: renewing them, a
                 tick, and the scan for lapsed deadlines a tick makes once one can have passed.
 ``startup``     ``wsweep run`` on the paper grid (one seed a point, N workers) against a bare
                 ``multiprocessing.Pool(N).map(run_job, jobs)`` over the same jobs, both timed
                 as whole processes (numba cache warm); and the shipped 3-seed grid with one
-                worker against two (and a bare Pool(1) against Pool(2)); each best of three, with where the best run's
+                worker against two (and a bare Pool(1) against Pool(2)); each run in a pair
+                with its Pool, four pairs, the order turning: best and mean, with where the best run's
                 seconds went (when the sweep was submitted, each worker's first lease and
                 last result, the exit); and last, the machine's own two-process scaling: the
                 3-seed grid's jobs split over two processes, timed once both have started.
@@ -46,6 +47,7 @@ import json
 import math
 import os
 import platform
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -444,32 +446,44 @@ def run(db: str, workers: int, *overrides: str) -> tuple[float, str]:
                   f"exit {wall:.2f}")
 
 
-def startup(workers: int, repeat: int = 3) -> None:
+def startup(workers: int, repeat: int = 4) -> None:
+    """Each ``wsweep run`` timed beside its bare Pool in pairs, the pair's order alternating (a noisy
+    minute weighs on both, and neither always goes first): best and mean of ``repeat`` pairs."""
     paper = "configs/paper-systematic.yaml"
     with tempfile.TemporaryDirectory() as tmp:
         run(f"{tmp}/warm.db", workers, "replicates=1")  # fills the numba cache
-        pools, runs = [], []
-        for k in range(repeat):  # in turns: a noisy minute weighs on both
-            pools.append(timed("-c", POOL, paper, "1", str(workers)))
-            runs.append(run(f"{tmp}/run{k}.db", workers, "replicates=1"))
-        best, phases = min(runs)
-        print(f"startup: paper grid, one seed a point, {workers} workers (best of {repeat}): Pool({workers}).map "
-              f"{min(pools):.2f} s, wsweep run {best:.2f} s -> {best / min(pools):.2f}x")
-        print(f"startup: where the best run's seconds went (s after its start): {phases}")
-        one, two, pool_one, pool_two = [], [], [], []
-        for k in range(repeat):
-            one.append(run(f"{tmp}/one{k}.db", 1))
-            two.append(run(f"{tmp}/two{k}.db", 2))
-            pool_one.append(timed("-c", POOL, paper, "3", "1"))
-            pool_two.append(timed("-c", POOL, paper, "3", "2"))
-        (t1, phases1), (t2, phases2) = min(one), min(two)
-        print(f"startup: shipped 3-seed grid (best of {repeat}): 1 worker {t1:.2f} s, 2 workers {t2:.2f} s -> "
-              f"T(1) / (2 T(2)) = {t1 / (2 * t2):.3f}; bare Pool(1) {min(pool_one):.2f} s, Pool(2) "
-              f"{min(pool_two):.2f} s -> {min(pool_one) / (2 * min(pool_two)):.3f}")
-        print(f"startup: 1 worker: {phases1}")
-        print(f"startup: 2 workers: {phases2}")
-        one, two = min(split(paper, 1) for _ in range(repeat)), min(split(paper, 2) for _ in range(repeat))
-        print(f"startup: the machine, start-up left out (best of {repeat}): the 375 jobs in one process {one:.2f} s, "
+
+        def pairs(tag: str, procs: int, replicates: int) -> tuple[list[tuple[float, str]], list[float]]:
+            overrides = ("replicates=1",) if replicates == 1 else ()
+            runs, pools = [], []
+            for k in range(repeat):
+                for what in ("pool", "run") if k % 2 == 0 else ("run", "pool"):
+                    if what == "pool":
+                        pools.append(timed("-c", POOL, paper, str(replicates), str(procs)))
+                    else:
+                        runs.append(run(f"{tmp}/{tag}{k}.db", procs, *overrides))
+            return runs, pools
+
+        def seconds(times: list[float]) -> str:
+            return f"best {min(times):.2f} s, mean {statistics.fmean(times):.2f} s"
+
+        runs, pools = pairs("paper", workers, 1)
+        walls = [wall for wall, _ in runs]
+        print(f"startup: paper grid, one seed a point, {workers} workers, {repeat} pairs in turns: "
+              f"Pool({workers}).map {seconds(pools)}; wsweep run {seconds(walls)} -> {min(walls) / min(pools):.2f}x "
+              f"best to best, {statistics.fmean(walls) / statistics.fmean(pools):.2f}x mean to mean")
+        print(f"startup: where the best run's seconds went (s after its start): {min(runs)[1]}")
+        (one, pool_one), (two, pool_two) = pairs("one", 1, 3), pairs("two", 2, 3)
+        for name, mean in (("best", min), ("mean", statistics.fmean)):
+            t1, t2 = mean([wall for wall, _ in one]), mean([wall for wall, _ in two])
+            p1, p2 = mean(pool_one), mean(pool_two)
+            print(f"startup: shipped 3-seed grid ({name} of {repeat} pairs in turns): 1 worker {t1:.2f} s, "
+                  f"2 workers {t2:.2f} s -> T(1) / (2 T(2)) = {t1 / (2 * t2):.3f}; bare Pool(1) {p1:.2f} s, "
+                  f"Pool(2) {p2:.2f} s -> {p1 / (2 * p2):.3f}")
+        print(f"startup: 1 worker, its best run: {min(one)[1]}")
+        print(f"startup: 2 workers, its best run: {min(two)[1]}")
+        one, two = min(split(paper, 1) for _ in range(3)), min(split(paper, 2) for _ in range(3))
+        print(f"startup: the machine, start-up left out (best of 3): the 375 jobs in one process {one:.2f} s, "
               f"split over two {two:.2f} s -> {one / (2 * two):.3f}")
 
 
