@@ -260,9 +260,11 @@ class Coordinator:
         oldest = self._oldest_waiting()
         cutoff = now if oldest is None else min(now, oldest)  # a renewal that came in time is applied first
         lapsed = []
-        # Leasing is the one way a deadline is set while the coordinator serves its store (a renewal
-        # only puts one off), so the leased jobs (all of a large cluster's) are read for theirs only
-        # once the earliest can have passed: every ~20 s, not at each tick.
+        # While the coordinator serves its store, only leasing and renewing set deadlines, each to
+        # now + lease_seconds, and each lowers the bound to that (a renewal may bring a deadline
+        # stored before a start nearer: a shorter --lease-seconds, a wall clock set back). So the
+        # leased jobs, all of a large cluster's, are read for lapsed ones only once the earliest
+        # can have passed: every ~20 s, not at each tick.
         if cutoff > self._deadlines_from:
             lapsed = self.store.lapse(expired_before=cutoff, reason="lease timed out", now=now)
             self._deadlines_from = self.store.earliest_deadline()
@@ -364,7 +366,7 @@ class Coordinator:
         leases = self.store.lease(request.worker, share, self.lease_seconds, now)
         self.queued -= len(leases)
         if leases:
-            self._deadlines_from = min(self._deadlines_from, now + self.lease_seconds)
+            self._deadline_set(now)
         retry_after = 0.0
         if not leases:
             ready = self.store.next_ready_time()
@@ -373,8 +375,15 @@ class Coordinator:
         return p.LeaseReply(grants, self.lease_seconds, retry_after)
 
     def _on_renew(self, request: p.RenewRequest) -> p.RenewReply:
-        return p.RenewReply(tuple(self.store.renew(request.worker, list(request.leases), self.lease_seconds,
-                                                   self.clock())))
+        now = self.clock()
+        lost = self.store.renew(request.worker, list(request.leases), self.lease_seconds, now)
+        if len(lost) < len(request.leases):
+            self._deadline_set(now)
+        return p.RenewReply(tuple(lost))
+
+    def _deadline_set(self, now: float) -> None:
+        """Leases were granted or renewed at ``now``: none of them ends before now + lease_seconds."""
+        self._deadlines_from = min(self._deadlines_from, now + self.lease_seconds)
 
     def _on_release(self, request: p.ReleaseRequest) -> p.ReleaseReply:
         released = self.store.release(request.worker, list(request.leases), self.clock())

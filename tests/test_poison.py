@@ -219,6 +219,32 @@ def test_restarts_do_not_stack_lease_grace(tmp_path):
         c.close()
 
 
+def test_a_lease_renewed_nearer_after_a_restart_lapses_at_its_new_deadline(tmp_path):
+    """A lease granted for 300 s, renewed after the coordinator restarts with 2 s leases, ends 2 s
+    after its last renewal while its worker's token lives on — not at the deadline stored before
+    the restart, which is the earliest the coordinator had seen."""
+    c = Cluster(tmp_path, lease_seconds=300)
+    try:
+        c.start_coordinator()
+        sweep = c.submit(tiny_grid(grid={"rewards.r1": [0.3]}))
+        token = c.session.liveliness().declare_token(p.worker_key("slow"))
+        wait_for(lambda: "slow" in c.service.status(None)["workers"], 10, what="the token")
+        (grant,) = p.LeaseReply.decode(p.ask(c.session, p.KEY_LEASE, p.LeaseRequest("slow", 1).encode(), 10).ok).grants
+        c.kill(c.coordinator, signal.SIGTERM)
+        c.lease_seconds = 2
+        c.start_coordinator()
+        time.sleep(1.0)  # a few ticks: the stored 300 s deadline is the earliest seen
+        answer = p.ask(c.session, p.KEY_RENEW, p.RenewRequest("slow", (grant.lease,)).encode(), 10)
+        assert p.RenewReply.decode(answer.ok).lost == ()
+        # Within 30 s: at the renewed deadline, not the stored one (300 s after the grant).
+        wait_for(lambda: c.service.job(grant.job_id)["state"] == "queued", 30, 0.1, what="the lease to lapse")
+        assert c.service.job(grant.job_id)["error"] == "lease timed out"
+        assert c.sweep_status(sweep)["counts"]["queued"] == 1
+        token.undeclare()
+    finally:
+        c.close()
+
+
 def test_a_second_coordinator_on_the_same_store_is_refused_naming_the_first(cluster):
     cluster.start_coordinator()
     proc = wsweep("coordinator", "--listen", "tcp/127.0.0.1:0", "--no-multicast-scouting", "--db", cluster.db,
