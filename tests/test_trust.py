@@ -24,6 +24,7 @@ from wcore import codec
 from wcore.job import Job
 from wcore.train import run_job
 from wire import protocol as p
+from wire.access import access_control
 from wire.zconf import ZenohOptions
 from wsweep.client import RemoteService
 from wsweep.cluster import wait_for
@@ -181,6 +182,19 @@ def test_a_sweep_runs_with_the_role_files_only(secure):
         assert codec.stored_result(row["body"], row["arrays"]).science() == expected.science()
     text = wsweep("results", str(sweep), *secure.role_args("user"), check=True).stdout
     assert "Best foragers" in text
+
+
+def test_a_namespace_prefixes_every_access_rule_and_changes_nothing_else():
+    """The rules under a namespace are the rules without one (each role's part, all else denied, as
+    the tests above try), every key put under the namespace."""
+    plain, named = access_control(), access_control("lab-a")
+    assert [rule["key_exprs"] for rule in named["rules"]] == [
+        [f"lab-a/{key}" for key in rule["key_exprs"]] for rule in plain["rules"]]
+    def keyless(rules: list[dict]) -> list[dict]:
+        return [{**rule, "key_exprs": []} for rule in rules]
+
+    assert keyless(named["rules"]) == keyless(plain["rules"])
+    assert {**named, "rules": []} == {**plain, "rules": []}
 
 
 def test_a_namespaced_coordinator_admits_its_roles_under_its_namespace_only(tmp_path):

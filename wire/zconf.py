@@ -136,7 +136,8 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser, listen: bool = True) ->
     group.add_argument(
         "--namespace", metavar="NAME",
         help="a prefix to every key (Zenoh's namespace), e.g. lab-a: one coordinator's traffic kept apart from "
-        "others' on one Zenoh router network; give its workers and users the same",
+        "others' on one Zenoh router network; give its workers and users the same (a secure coordinator's "
+        "role files carry it)",
     )
 
 
