@@ -21,8 +21,8 @@
 ``startup``     ``wsweep run`` on the paper grid (one seed a point, N workers) against a bare
                 ``multiprocessing.Pool(N).map(run_job, jobs)`` over the same jobs, both timed
                 as whole processes (numba cache warm); and the shipped 3-seed grid with one
-                worker against two (and a bare Pool(1) against Pool(2)); each run in a pair
-                with its Pool, four pairs, the order turning: best and mean, with where the best run's
+                worker against two (and a bare Pool(1) against Pool(2)); in four rounds of
+                runs and their Pools, the order turning: best and mean, with where the best run's
                 seconds went (when the sweep was submitted, each worker's first lease and
                 last result, the exit); and last, the machine's own two-process scaling: the
                 3-seed grid's jobs split over two processes, timed once both have started.
@@ -262,7 +262,8 @@ def _cost(what: str, config: dict, points: int, batch: int, reuse: int | None, p
           f"written {written / points / 1024:.1f} KB a job")
 
 
-#: (leases a worker holds, workers) for ``leases``: up to 36 600 leases held at once.
+#: (leases a worker holds, workers) for ``leases``, each row's workers beside the rows' before:
+#: up to 56 600 leases held at once.
 LEASE_HOLDINGS = ((10, 100), (100, 100), (256, 100), (1000, 20))
 
 
@@ -283,7 +284,8 @@ def leases(workers: int) -> None:
                        grid={"rewards.r1": values, "rewards.r3": values})
     options = ZenohOptions(mode="peer", multicast_scouting=False)
     with tempfile.TemporaryDirectory() as tmp, zenoh.open(options.to_config()) as session:
-        coordinator = Coordinator(f"{tmp}/sweeps.db", options)
+        # Leases of an hour: the earlier rows' leases, not renewed again, are still held at the last.
+        coordinator = Coordinator(f"{tmp}/sweeps.db", options, lease_seconds=3600)
         coordinator.store = Store(coordinator.db_path, create=True)
         coordinator.wake_publisher = session.declare_publisher(p.KEY_WAKE)
         ok, _ = coordinator.handle(p.KEY_SUBMIT, p.SubmitRequest(yaml.safe_dump(config)).encode())
@@ -316,9 +318,9 @@ def leases(workers: int) -> None:
             started = time.process_time()
             coordinator.store.lapse(expired_before=now, reason="bench", now=now)
             scan = time.process_time() - started
-            print(f"leases: {count} workers holding {held} each ({sum(coordinator.store.leases_held().values())} "
-                  f"held): renewing them {1e6 * renew:.1f} us a lease; a tick {1e3 * tick:.2f} ms; the scan for "
-                  f"lapsed deadlines {1e3 * scan:.2f} ms")
+            print(f"leases: {count} more workers holding {held} each ({sum(coordinator.store.leases_held().values())} "
+                  f"held in all): renewing theirs {1e6 * renew:.1f} us a lease; a tick {1e3 * tick:.2f} ms; the scan "
+                  f"for lapsed deadlines {1e3 * scan:.2f} ms")
         coordinator.store.close()
 
 
@@ -447,37 +449,41 @@ def run(db: str, workers: int, *overrides: str) -> tuple[float, str]:
 
 
 def startup(workers: int, repeat: int = 4) -> None:
-    """Each ``wsweep run`` timed beside its bare Pool in pairs, the pair's order alternating (a noisy
-    minute weighs on both, and neither always goes first): best and mean of ``repeat`` pairs."""
+    """Each ``wsweep run`` timed beside its bare Pool in rounds, the order turning from round to round
+    (a noisy minute weighs on all, and none always goes first; the 3-seed grid's 1- and 2-worker
+    runs in the same rounds): best and mean of ``repeat`` rounds."""
     paper = "configs/paper-systematic.yaml"
     with tempfile.TemporaryDirectory() as tmp:
         run(f"{tmp}/warm.db", workers, "replicates=1")  # fills the numba cache
 
-        def pairs(tag: str, procs: int, replicates: int) -> tuple[list[tuple[float, str]], list[float]]:
+        def pairs(replicates: int, *procs: int) -> list[tuple[list[tuple[float, str]], list[float]]]:
+            """For each of ``procs``: its runs and its Pools, all timed round by round, the order turning."""
             overrides = ("replicates=1",) if replicates == 1 else ()
-            runs, pools = [], []
+            timings = [([], []) for _ in procs]
+            order = [(n, what) for n in range(len(procs)) for what in ("pool", "run")]
             for k in range(repeat):
-                for what in ("pool", "run") if k % 2 == 0 else ("run", "pool"):
+                for n, what in order if k % 2 == 0 else order[::-1]:
+                    runs, pools = timings[n]
                     if what == "pool":
-                        pools.append(timed("-c", POOL, paper, str(replicates), str(procs)))
+                        pools.append(timed("-c", POOL, paper, str(replicates), str(procs[n])))
                     else:
-                        runs.append(run(f"{tmp}/{tag}{k}.db", procs, *overrides))
-            return runs, pools
+                        runs.append(run(f"{tmp}/{replicates}-{procs[n]}-{k}.db", procs[n], *overrides))
+            return timings
 
         def seconds(times: list[float]) -> str:
             return f"best {min(times):.2f} s, mean {statistics.fmean(times):.2f} s"
 
-        runs, pools = pairs("paper", workers, 1)
+        ((runs, pools),) = pairs(1, workers)
         walls = [wall for wall, _ in runs]
         print(f"startup: paper grid, one seed a point, {workers} workers, {repeat} pairs in turns: "
               f"Pool({workers}).map {seconds(pools)}; wsweep run {seconds(walls)} -> {min(walls) / min(pools):.2f}x "
               f"best to best, {statistics.fmean(walls) / statistics.fmean(pools):.2f}x mean to mean")
         print(f"startup: where the best run's seconds went (s after its start): {min(runs)[1]}")
-        (one, pool_one), (two, pool_two) = pairs("one", 1, 3), pairs("two", 2, 3)
+        (one, pool_one), (two, pool_two) = pairs(3, 1, 2)
         for name, mean in (("best", min), ("mean", statistics.fmean)):
             t1, t2 = mean([wall for wall, _ in one]), mean([wall for wall, _ in two])
             p1, p2 = mean(pool_one), mean(pool_two)
-            print(f"startup: shipped 3-seed grid ({name} of {repeat} pairs in turns): 1 worker {t1:.2f} s, "
+            print(f"startup: shipped 3-seed grid ({name} of {repeat} rounds in turns): 1 worker {t1:.2f} s, "
                   f"2 workers {t2:.2f} s -> T(1) / (2 T(2)) = {t1 / (2 * t2):.3f}; bare Pool(1) {p1:.2f} s, "
                   f"Pool(2) {p2:.2f} s -> {p1 / (2 * p2):.3f}")
         print(f"startup: 1 worker, its best run: {min(one)[1]}")
