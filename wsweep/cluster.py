@@ -34,12 +34,20 @@ from wire.zconf import ZenohOptions
 from worker.pool import Pool, WorkerSettings
 from wsweep.client import RemoteService
 
+#: The ports :func:`free_port` handed out: a port freed again may be the kernel's next pick, and two
+#: clusters of one process (a test's two coordinators, say) must not be given the same.
+_handed_out: set[int] = set()
+
 
 def free_port() -> int:
-    """A TCP port on 127.0.0.1 that nothing listens on now."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    """A TCP port on 127.0.0.1 that nothing listens on now, and not handed out before by this process."""
+    while True:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        if port not in _handed_out:
+            _handed_out.add(port)
+            return port
 
 
 def wait_for(predicate: Callable[[], Any], timeout: float = 60, every: float = 0.1, what: str = "condition") -> Any:
