@@ -52,7 +52,9 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import yaml
 
@@ -205,32 +207,46 @@ def _check_cost(config: dict, batch: int) -> float:
     return 1e6 * best / batch
 
 
+@contextlib.contextmanager
+def coordinator_in_process(config: dict, **kw: Any) -> Iterator[Any]:
+    """A :class:`coordinator.service.Coordinator` (``kw``: its options) on a fresh store in a temporary
+    directory, ``config`` submitted, its handlers called in this process (no Zenoh between, only a
+    session to publish its wake-ups on); its store closed at the end."""
+    import zenoh
+
+    from coordinator.service import Coordinator
+    from wire import protocol as p
+    from wire.zconf import ZenohOptions
+
+    options = ZenohOptions(mode="peer", multicast_scouting=False)
+    with tempfile.TemporaryDirectory() as tmp, zenoh.open(options.to_config()) as session:
+        coordinator = Coordinator(f"{tmp}/sweeps.db", options, **kw)
+        coordinator.store = Store(coordinator.db_path, create=True)
+        coordinator.wake_publisher = session.declare_publisher(p.KEY_WAKE)
+        ok, _ = coordinator.handle(p.KEY_SUBMIT, p.SubmitRequest(yaml.safe_dump(config)).encode())
+        assert ok
+        try:
+            yield coordinator
+        finally:
+            coordinator.store.close()
+
+
 def _cost(what: str, config: dict, points: int, batch: int, reuse: int | None, pause: float = 0.0) -> None:
     """Lease every job of ``config`` and send results for them, ``batch`` a message, timing the
     coordinator's handlers.  With ``reuse``, only that many jobs are computed, and their results
     sent for the others (a grid varying rewards alone: each result fits every job, as its checks
     go) — paper-size jobs take 50 ms each to compute.  With ``pause``, the coordinator idles that
     long before each message (the only points leased: ``points``), as between a few workers' messages."""
-    import zenoh
-
-    from coordinator.service import Coordinator
     from wcore import codec
     from wcore.job import Job
     from wcore.train import run_job
     from wire import protocol as p
-    from wire.zconf import ZenohOptions
 
     spent = {"lease": 0.0, "result": 0.0, "queue": 0.0}
     written = written_bytes()
     computed: list[dict] = []
-    options = ZenohOptions(mode="peer", multicast_scouting=False)
-    with tempfile.TemporaryDirectory() as tmp, zenoh.open(options.to_config()) as session:
-        coordinator = Coordinator(f"{tmp}/sweeps.db", options)
-        coordinator.store = Store(coordinator.db_path, create=True)
-        coordinator.wake_publisher = session.declare_publisher(p.KEY_WAKE)
+    with coordinator_in_process(config) as coordinator:
         coordinator.workers.add("bench")
-        ok, _ = coordinator.handle(p.KEY_SUBMIT, p.SubmitRequest(yaml.safe_dump(config)).encode())
-        assert ok
         done = size = 0
         while done < points:
             time.sleep(pause)
@@ -254,7 +270,6 @@ def _cost(what: str, config: dict, points: int, batch: int, reuse: int | None, p
             started = time.process_time()
             coordinator.advance_sweeps()
             spent["queue"] += time.process_time() - started
-        coordinator.store.close()
     written = written_bytes() - written
     pieces = ", ".join(f"{name} {1e6 * seconds / points:.0f}" for name, seconds in spent.items())
     print(f"cost: {what} ({size / points / 1024:.1f} KB a result), {batch} a message, coordinator CPU per job "
@@ -272,24 +287,14 @@ def leases(workers: int) -> None:
     store (``workers`` is not used), each of W workers holding L leases: renewing them (each worker
     renews all its leases every lease_seconds / 3), a tick (four a second), and the scan of the leased
     jobs for lapsed deadlines that a tick makes once the earliest deadline can have passed."""
-    import zenoh
-
-    from coordinator.service import Coordinator
     from wire import protocol as p
-    from wire.zconf import ZenohOptions
 
     side = 250
     values = [round(0.1 + 0.9 * k / (side - 1), 9) for k in range(side)]
     config = tiny_grid(training={"q_steps": 100, "w_steps": 100, "test_steps": 100},
                        grid={"rewards.r1": values, "rewards.r3": values})
-    options = ZenohOptions(mode="peer", multicast_scouting=False)
-    with tempfile.TemporaryDirectory() as tmp, zenoh.open(options.to_config()) as session:
-        # Leases of an hour: the earlier rows' leases, not renewed again, are still held at the last.
-        coordinator = Coordinator(f"{tmp}/sweeps.db", options, lease_seconds=3600)
-        coordinator.store = Store(coordinator.db_path, create=True)
-        coordinator.wake_publisher = session.declare_publisher(p.KEY_WAKE)
-        ok, _ = coordinator.handle(p.KEY_SUBMIT, p.SubmitRequest(yaml.safe_dump(config)).encode())
-        assert ok
+    # Leases of an hour: the earlier rows' leases, not renewed again, are still held at the last.
+    with coordinator_in_process(config, lease_seconds=3600) as coordinator:
         for held, count in LEASE_HOLDINGS:
             names = [f"{held}-{k}" for k in range(count)]
             coordinator.workers.update(names)
@@ -321,7 +326,6 @@ def leases(workers: int) -> None:
             print(f"leases: {count} more workers holding {held} each ({sum(coordinator.store.leases_held().values())} "
                   f"held in all): renewing theirs {1e6 * renew:.1f} us a lease; a tick {1e3 * tick:.2f} ms; the scan "
                   f"for lapsed deadlines {1e3 * scan:.2f} ms")
-        coordinator.store.close()
 
 
 def written_bytes() -> int:
