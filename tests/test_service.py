@@ -203,6 +203,47 @@ def test_embedded_run_replaces_a_worker_process_past_a_jobs_time_limit(tmp_path)
     assert "Best foragers (highest F)" in proc.stdout
 
 
+def _descendants(pid: int) -> set[int]:
+    """The processes below ``pid`` now (children, their children, ...)."""
+    parents = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            parents[int(entry)] = int(stat.rsplit(")", 1)[1].split()[1])
+    found, todo = set(), [pid]
+    while todo:
+        above = todo.pop()
+        below = [child for child, parent in parents.items() if parent == above]
+        found.update(below)
+        todo.extend(below)
+    return found
+
+
+def _running(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_worker_processes_stop_when_their_pool_process_is_killed(cluster):
+    """`wsweep worker --procs 2` killed outright (SIGKILL: it cannot stop them) leaves no process behind:
+    its worker processes, forked from its fork server (not its children), watch the pool's process
+    and stop once it is gone; their liveliness tokens go with them, and the fork server ends too."""
+    cluster.start_coordinator()
+    pool = cluster.start_worker(procs=2)
+    wait_for(lambda: len(cluster.connect().status(None)["workers"]) == 2, 60, what="both worker processes")
+    below = _descendants(pool.pid)
+    assert len(below) >= 3, below  # the fork server and the two worker processes (and a resource tracker)
+    os.kill(pool.pid, signal.SIGKILL)
+    pool.wait(10)
+    wait_for(lambda: not any(map(_running, below)), 20, what="the pool's processes to stop")
+    wait_for(lambda: cluster.connect().status(None)["workers"] == [], 20, what="their liveliness tokens to vanish")
+
+
 def test_an_interrupted_embedded_run_stops_its_workers_in_order_and_its_store_carries_on(tmp_path):
     """Ctrl-C (SIGINT to the run's process group, as a terminal sends it) reaches the run alone: its
     workers finish the job in hand, store it and hand back the rest before the coordinator stops, so

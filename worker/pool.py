@@ -1,9 +1,9 @@
 """Worker processes: ``wsweep worker --procs N`` starts N of them on one machine, supervised.
 
-Each process opens its own Zenoh session (processes are started with the
-``spawn`` method, so nothing forks after ``zenoh.open``), declares its
-liveliness token and runs :class:`worker.loop.Worker`.  Its :class:`Pool` only
-supervises: it restarts a child that died, and on Ctrl-C or SIGTERM lets every
+Each process is forked from a fork server that has loaded numba and the kernel
+but never opens a Zenoh session (:mod:`worker.forkserver`); it opens its own
+Zenoh session, declares its liveliness token and runs :class:`worker.loop.Worker`.
+Its :class:`Pool` only supervises: it restarts a child that died, and on Ctrl-C or SIGTERM lets every
 child finish the job in hand, send its outcomes and hand back what it had not
 started.  A second Ctrl-C stops at once (the coordinator re-leases the jobs).
 ``wsweep worker`` supervises from a process of its own (:func:`run_pool`);
@@ -12,7 +12,6 @@ started.  A second Ctrl-C stops at once (the coordinator re-leases the jobs).
 
 from __future__ import annotations
 
-import importlib
 import logging
 import multiprocessing
 import multiprocessing.connection
@@ -26,6 +25,7 @@ import zenoh
 
 from wire.backoff import compute_backoff
 from wire.zconf import ZenohOptions
+from worker import forkserver
 from worker.loop import BATCH_SECONDS, EXIT_TIME_LIMIT, Stats, Worker
 
 log = logging.getLogger("wsweep.worker")
@@ -42,33 +42,31 @@ class WorkerSettings:
     log_level: int = logging.INFO
 
 
-def run_worker(settings: WorkerSettings, watch_parent: int | None = None) -> Stats:
-    """Run one worker in this process until it is stopped, idle or done."""
+def run_worker(settings: WorkerSettings, watch_parent: bool = False) -> Stats:
+    """Run one worker in this process until it is stopped, idle or done; with ``watch_parent``
+    (a pool's child), also once the pool's process is gone."""
     logging.basicConfig(level=settings.log_level, format="%(asctime)s %(name)s[%(process)d] %(message)s")
     where = ", ".join(settings.zenoh.connect) or "a router found by scouting"
     log.info("connecting to %s", where)
-    # numba and the kernel load while Zenoh connects (it lets go of the GIL while it waits); the
-    # Worker's own import of wcore.train waits for this one
-    threading.Thread(target=importlib.import_module, args=("wcore.train",), name="load-kernel", daemon=True).start()
     with zenoh.open(settings.zenoh.to_config()) as session:
         worker = Worker(session, max_jobs=settings.max_jobs, idle_exit=settings.idle_exit,
                         batch_seconds=settings.batch_seconds)
         _stop_on_signals(worker)
-        if watch_parent is not None:
-            threading.Thread(target=_watch_parent, args=(worker, watch_parent), daemon=True).start()
+        if watch_parent:
+            threading.Thread(target=_watch_parent, args=(worker,), daemon=True).start()
         log.info("worker %s started", worker.id)
         stats = worker.run()
         log.info("worker %s stopped: %d done, %d failed", worker.id, stats.done, stats.failed)
         return stats
 
 
-def _child(settings: WorkerSettings, parent: int, own_session: bool) -> None:
+def _child(settings: WorkerSettings, own_session: bool) -> None:
     """A pool's worker process. ``own_session``: first leave the parent's session, so that a terminal's
     Ctrl-C goes to the parent alone (which stops its children in order). It ends without the
     interpreter's teardown (numba's takes 0.1-0.2 s): its session is closed and its log flushed."""
     if own_session:
         os.setsid()
-    run_worker(settings, parent)
+    run_worker(settings, watch_parent=True)
     logging.shutdown()
     os._exit(0)
 
@@ -89,13 +87,27 @@ class Pool:
         self.ended = threading.Event()  # supervise() returned: every child has exited for good
         self.children: list[multiprocessing.Process] = []
         self._restarts = 0  # children replaced after dying otherwise than past a time limit
-        self._ctx = multiprocessing.get_context("spawn")
+        # A child is started, or the pool stops, at a time (re-entrant: the signal handler that stops
+        # it may run while this thread starts a child).
+        self._lock = threading.RLock()
+        self._ctx = forkserver.context()
+
+    def run(self, parent: int | None = None) -> int:
+        """:meth:`start`, then :meth:`supervise`; returns the exit status (a thread may run it: the
+        first child waits for the fork server to load, about half a second)."""
+        self.start()
+        return self.supervise(parent)
 
     def start(self) -> None:
-        self.children = [self._start() for _ in range(self.procs)]
+        """Start the children, unless the pool is stopping."""
+        for _ in range(self.procs):
+            with self._lock:
+                if self.stopping.is_set():
+                    return
+                self.children.append(self._start())
 
     def _start(self) -> multiprocessing.Process:
-        child = self._ctx.Process(target=_child, args=(self.settings, os.getpid(), self.own_sessions),
+        child = self._ctx.Process(target=_child, args=(self.settings, self.own_sessions),
                                   name="wsweep-worker")
         child.start()
         return child
@@ -131,26 +143,31 @@ class Pool:
                 time.sleep(compute_backoff(self._restarts, cap=5.0))
             else:
                 continue
-            self.children[k] = self._start()
+            with self._lock:
+                if self.stopping.is_set():
+                    break
+                self.children[k] = self._start()
             replaced = True
         return replaced
 
     def stop(self, forward: int | None = signal.SIGTERM) -> None:
         """Let every child finish the job in hand and hand back the rest: send it ``forward`` (None: it
         got the signal itself, as a terminal's Ctrl-C); a second stop kills the children."""
-        if self.stopping.is_set():
-            self.kill()
-            return
-        self.stopping.set()
-        if forward is not None:
-            for child in self.children:
-                if child.exitcode is None and child.pid:
-                    os.kill(child.pid, forward)
+        with self._lock:
+            if self.stopping.is_set():
+                self.kill()
+                return
+            self.stopping.set()
+            if forward is not None:
+                for child in self.children:
+                    if child.exitcode is None and child.pid:
+                        os.kill(child.pid, forward)
 
     def kill(self) -> None:
-        for child in self.children:
-            if child.exitcode is None:
-                child.kill()
+        with self._lock:
+            for child in self.children:
+                if child.exitcode is None:
+                    child.kill()
 
 
 def run_pool(settings: WorkerSettings, procs: int, parent: int | None = None) -> int:
@@ -165,8 +182,7 @@ def run_pool(settings: WorkerSettings, procs: int, parent: int | None = None) ->
 
     signal.signal(signal.SIGINT, forward)
     signal.signal(signal.SIGTERM, forward)
-    pool.start()
-    return pool.supervise(parent)
+    return pool.run(parent)
 
 
 def _stop_on_signals(worker: Worker) -> None:
@@ -180,9 +196,11 @@ def _stop_on_signals(worker: Worker) -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
-def _watch_parent(worker: Worker, parent: int) -> None:
-    """A pool's child stops (gracefully) when its parent is gone."""
+def _watch_parent(worker: Worker) -> None:
+    """A pool's child stops (gracefully) when the pool's process is gone (its parent in the sense of
+    :func:`multiprocessing.parent_process`: a forked child's parent process is the fork server)."""
+    parent = multiprocessing.parent_process()
     while not worker.stopping.wait(1.0):
-        if os.getppid() != parent:
-            log.warning("parent process %d gone; stopping", parent)
+        if not parent.is_alive():
+            log.warning("the pool's process %d is gone; stopping", parent.pid)
             worker.stop()

@@ -170,13 +170,26 @@ class Processes(LocalCluster):
         proc = self.slots[slot]
         if proc.poll() is not None:
             return None
-        try:  # the pool's worker process: a child of the `wsweep worker` process in the slot
-            children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
-        except OSError:
-            return None
+        below = _descendants(proc.pid)  # the pool's worker process, forked by its fork server
         text = (self.workdir / f"worker{slot}.log").read_text(errors="replace")
-        ids = [found for child in children for found in re.findall(rf"worker\[{child}\] worker (\S+) started", text)]
+        ids = [found for pid in below for found in re.findall(rf"worker\[{pid}\] worker (\S+) started", text)]
         return ids[-1] if ids else None
+
+
+def _descendants(pid: int) -> list[str]:
+    """The ids of the processes below ``pid`` now (its children, theirs, ...)."""
+    found, todo = [], [str(pid)]
+    while todo:
+        above = todo.pop()
+        below = []
+        for task in Path(f"/proc/{above}/task").glob("*"):  # each thread's children (any may start one)
+            try:
+                below += (task / "children").read_text().split()
+            except OSError:  # it has just exited
+                continue
+        found.extend(below)
+        todo.extend(below)
+    return found
 
 
 # -- the chaos -----------------------------------------------------------------------

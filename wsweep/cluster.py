@@ -155,8 +155,7 @@ class LocalCluster:
         """Start ``procs`` worker processes as children of this process, supervised from a thread of
         it (as ``wsweep worker`` does from a process of its own); they log to this process's stderr."""
         self.pool = Pool(WorkerSettings(self.client_options(), log_level=log_level), procs, own_sessions=True)
-        self.pool.start()
-        self._supervisor = threading.Thread(target=self.pool.supervise, name="pool", daemon=True)
+        self._supervisor = threading.Thread(target=self.pool.run, name="pool", daemon=True)
         self._supervisor.start()
         return self.pool
 

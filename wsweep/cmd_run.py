@@ -3,9 +3,10 @@
 It is the distributed service on one machine, not a shortcut around it
 (:class:`wsweep.cluster.LocalCluster`): a coordinator process listens on a free
 loopback port, the worker processes connect to it over Zenoh, and the sweep is
-submitted and followed over Zenoh as ``wsweep submit --wait`` would.  The worker
-processes are this process's children (it supervises them, as ``wsweep worker``
-would) and start with the coordinator, loading the kernel while it comes up.
+submitted and followed over Zenoh as ``wsweep submit --wait`` would.  This process
+supervises the worker processes, as ``wsweep worker`` would; their fork server
+(:mod:`worker.forkserver`) starts before anything else and loads the kernel while
+this process reads the config and the coordinator comes up.
 """
 
 from __future__ import annotations

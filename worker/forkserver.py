@@ -1,0 +1,35 @@
+"""The fork server that a pool's worker processes are started from.
+
+Worker processes are forked from a fork server (:mod:`multiprocessing`'s
+``forkserver`` method): a fresh process, started once per pool's process, that
+never opens a Zenoh session — so nothing forks after ``zenoh.open`` — and that
+first imports :mod:`worker.warm`.  Each process forked from it begins with numpy,
+numba, Zenoh's bindings and the worker's code imported and the paper method's
+compiled loop loaded, so N worker processes cost one import and one load instead
+of N.  This module imports nothing else, so that ``wsweep run`` and ``wsweep
+worker`` can start the server first thing (:func:`start`), loading on a core
+of its own while the command imports the rest.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import multiprocessing.context
+import multiprocessing.forkserver
+
+#: What the fork server imports before it forks its first worker process.
+PRELOAD = ["worker.warm"]
+
+
+def context() -> multiprocessing.context.ForkServerContext:
+    """The context that starts worker processes from the fork server (started at the first process,
+    if :func:`start` has not started it)."""
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(PRELOAD)
+    return ctx
+
+
+def start() -> None:
+    """Start the fork server now, without waiting for it to load."""
+    context()
+    multiprocessing.forkserver.ensure_running()

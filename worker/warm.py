@@ -1,0 +1,36 @@
+"""What every worker process needs, loaded once before any is started.
+
+The fork server that :class:`worker.pool.Pool` starts its worker processes from
+(:mod:`worker.forkserver`) imports this module first: each process it forks
+begins with numpy, numba, Zenoh's bindings and the worker's code imported, and
+the compiled loop of the paper's method (W-learning) loaded from numba's cache —
+or compiled, the first time on a machine — by one tiny job.  So N worker
+processes cost one import and one load (0.4-0.5 s of CPU on a 2-core Xeon)
+instead of N, and their first jobs start at once.  Nothing here opens a Zenoh
+session: the fork server never has one to fork.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from wcore.config import job_from_config
+from wcore.train import run_job
+from worker import loop  # noqa: F401 - imported to be inherited (with Zenoh's bindings)
+
+log = logging.getLogger("wsweep.worker")
+
+#: The tiny job whose run loads the W-learning loop: a step of each phase.
+WARM_JOB = {"training": {"q_steps": 1, "w_steps": 1, "test_steps": 1}}
+
+
+def warm() -> None:
+    """Load the paper method's compiled loop into this process; a failure is logged, never raised
+    (the fork server must start whatever happens: the worker processes then load it themselves)."""
+    try:
+        run_job(job_from_config(WARM_JOB))
+    except Exception:
+        log.exception("could not load the compiled kernel ahead of the worker processes")
+
+
+warm()
