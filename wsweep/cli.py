@@ -15,10 +15,12 @@ import sys
 
 import zenoh
 
-from coordinator.store import StoreError
 from wcore.validate import JobError
-from wsweep.client import ServiceError
+from worker import forkserver
 
+#: The commands that start worker processes: their fork server is started first thing
+#: (:mod:`worker.forkserver`), to load numba and the kernel while the command imports the rest.
+POOL_COMMANDS = ("run", "worker")
 #: The subcommands, in the order ``wsweep --help`` lists them.
 COMMANDS = ("train", "run", "coordinator", "worker", "submit", "status", "results", "cancel", "pause", "resume",
             "retry", "extend", "delete", "compare", "export", "import", "show", "plot", "replay", "dashboard")
@@ -45,6 +47,8 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     command = next((word for word in argv if not word.startswith("-")), None)
+    if command in POOL_COMMANDS and not {"-h", "--help"} & set(argv):
+        forkserver.start()
     args = build_parser(command if command in COMMANDS else None).parse_args(argv)
     # Zenoh's own log goes to stderr (RUST_LOG overrides): for the long-running services its
     # warnings too (a refused TLS handshake, a lost link), for the rest only its errors.
@@ -54,15 +58,27 @@ def main(argv: list[str] | None = None) -> int:
     except (JobError, UsageError) as exc:
         print(f"wsweep {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except (ServiceError, StoreError) as exc:
-        print(f"wsweep {args.command}: error: {exc}", file=sys.stderr)
-        return 1
     except BrokenPipeError:  # e.g. `wsweep show 3 | head`: the reader left; not an error of ours
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except KeyboardInterrupt:
         print(f"wsweep {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:
+        if not _unavailable(exc):
+            raise
+        print(f"wsweep {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+
+
+def _unavailable(exc: Exception) -> bool:
+    """Whether ``exc`` says that the service or the store cannot do what was asked (exit status 1).
+    Their modules are imported here, not above: with numpy behind them, they would hold back
+    the start of a pool's fork server."""
+    from coordinator.store import StoreError
+    from wsweep.client import ServiceError
+
+    return isinstance(exc, (ServiceError, StoreError))
 
 
 if __name__ == "__main__":
