@@ -19,9 +19,10 @@
                 ``cost``): W workers holding L leases each, up to 56 600 held: renewing them, a
                 tick, and the scan for lapsed deadlines a tick makes once one can have passed.
 ``startup``     ``wsweep run`` on the paper grid (one seed a point, N workers) against a bare
-                ``multiprocessing.Pool(N).map(run_job, jobs)`` over the same jobs, both timed
+                ``multiprocessing.Pool(N).map(run_job, jobs)`` over the same jobs (its processes
+                forked, Linux's default, and spawned, in the same rounds), both timed
                 as whole processes (numba cache warm); and the shipped 3-seed grid with one
-                worker against two (and a bare Pool(1) against Pool(2)); in four rounds of
+                worker against two (and a bare forked Pool(1) against Pool(2)); in four rounds of
                 runs and their Pools, the order turning: best and mean, with where the best run's
                 seconds went (when the sweep was submitted, each worker's first lease and
                 last result, the exit); and last, the machine's own two-process scaling: the
@@ -390,7 +391,7 @@ from wcore.sweep import parse_sweep
 from wcore.train import run_job
 config = parse_sweep(yaml.safe_load(open(sys.argv[1])) | {"replicates": int(sys.argv[2])})
 jobs = [config.job(params, k) for params in config.grid_points() for k in range(config.replicates)]
-with multiprocessing.get_context("spawn").Pool(int(sys.argv[3])) as pool:
+with multiprocessing.get_context(sys.argv[4]).Pool(int(sys.argv[3])) as pool:
     pool.map(run_job, jobs, chunksize=1)
 """
 
@@ -460,16 +461,18 @@ def startup(workers: int, repeat: int = 4) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         run(f"{tmp}/warm.db", workers, "replicates=1")  # fills the numba cache
 
-        def pairs(replicates: int, *procs: int) -> list[tuple[list[tuple[float, str]], list[float]]]:
-            """For each of ``procs``: its runs and its Pools, all timed round by round, the order turning."""
+        def pairs(replicates: int, *procs: int, methods: tuple[str, ...] = ("fork",)
+                  ) -> list[tuple[list[tuple[float, str]], dict[str, list[float]]]]:
+            """For each of ``procs``: its runs and its Pools (one for each start method of ``methods``),
+            all timed round by round, the order turning."""
             overrides = ("replicates=1",) if replicates == 1 else ()
-            timings = [([], []) for _ in procs]
-            order = [(n, what) for n in range(len(procs)) for what in ("pool", "run")]
+            timings = [([], {method: [] for method in methods}) for _ in procs]
+            order = [(n, what) for n in range(len(procs)) for what in (*methods, "run")]
             for k in range(repeat):
                 for n, what in order if k % 2 == 0 else order[::-1]:
                     runs, pools = timings[n]
-                    if what == "pool":
-                        pools.append(timed("-c", POOL, paper, str(replicates), str(procs[n])))
+                    if what in methods:
+                        pools[what].append(timed("-c", POOL, paper, str(replicates), str(procs[n]), what))
                     else:
                         runs.append(run(f"{tmp}/{replicates}-{procs[n]}-{k}.db", procs[n], *overrides))
             return timings
@@ -477,16 +480,18 @@ def startup(workers: int, repeat: int = 4) -> None:
         def seconds(times: list[float]) -> str:
             return f"best {min(times):.2f} s, mean {statistics.fmean(times):.2f} s"
 
-        ((runs, pools),) = pairs(1, workers)
+        ((runs, pools),) = pairs(1, workers, methods=("fork", "spawn"))
         walls = [wall for wall, _ in runs]
-        print(f"startup: paper grid, one seed a point, {workers} workers, {repeat} pairs in turns: "
-              f"Pool({workers}).map {seconds(pools)}; wsweep run {seconds(walls)} -> {min(walls) / min(pools):.2f}x "
-              f"best to best, {statistics.fmean(walls) / statistics.fmean(pools):.2f}x mean to mean")
+        for method, times in pools.items():
+            print(f"startup: paper grid, one seed a point, {workers} workers, {repeat} rounds in turns: "
+                  f"Pool({workers}).map ({method}) {seconds(times)}; wsweep run {seconds(walls)} -> "
+                  f"{min(walls) / min(times):.2f}x best to best, "
+                  f"{statistics.fmean(walls) / statistics.fmean(times):.2f}x mean to mean")
         print(f"startup: where the best run's seconds went (s after its start): {min(runs)[1]}")
         (one, pool_one), (two, pool_two) = pairs(3, 1, 2)
         for name, mean in (("best", min), ("mean", statistics.fmean)):
             t1, t2 = mean([wall for wall, _ in one]), mean([wall for wall, _ in two])
-            p1, p2 = mean(pool_one), mean(pool_two)
+            p1, p2 = mean(pool_one["fork"]), mean(pool_two["fork"])
             print(f"startup: shipped 3-seed grid ({name} of {repeat} rounds in turns): 1 worker {t1:.2f} s, "
                   f"2 workers {t2:.2f} s -> T(1) / (2 T(2)) = {t1 / (2 * t2):.3f}; bare Pool(1) {p1:.2f} s, "
                   f"Pool(2) {p2:.2f} s -> {p1 / (2 * p2):.3f}")
