@@ -5,7 +5,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
+import os
 import signal
+import sys
+from typing import NoReturn
 
 from coordinator.service import Coordinator
 from wire.access import Credentials, ensure_credentials, is_loopback
@@ -47,7 +50,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(run=run)
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> NoReturn:
     logging.basicConfig(level=log_level(args), format="%(asctime)s %(name)s %(message)s")
     options = options_from_args(args).with_defaults("router", [DEFAULT_LISTEN])
     exposed = [endpoint for endpoint in options.listen if not is_loopback(endpoint)]
@@ -69,7 +72,12 @@ def run(args: argparse.Namespace) -> int:
         coordinator.serve()
     except KeyboardInterrupt:
         coordinator.stop()
-    return 0
+    # Its store and its session are closed: the process ends without the interpreter's teardown of
+    # its modules (~55 ms on a 2-core Xeon, which `wsweep run` waits for at its end).
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 def _how_to_join(listen: list[str], creds: Credentials | None, namespace: str | None) -> list[str]:
