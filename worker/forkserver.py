@@ -8,7 +8,9 @@ numba, Zenoh's bindings and the worker's code imported and the paper method's
 compiled loop loaded, so N worker processes cost one import and one load instead
 of N.  This module imports nothing else, so that ``wsweep run`` and ``wsweep
 worker`` can start the server first thing (:func:`start`), loading on a core
-of its own while the command imports the rest.
+of its own while the command imports the rest.  The server is started once per
+process and lives as long as it, or as its last worker process: a pool started
+later forks from it as it was started (its environment, its ``sys.path``).
 """
 
 from __future__ import annotations
