@@ -35,16 +35,23 @@ def assert_each_done_job_exact(db: str, sweep_id: int) -> list:
 
 
 def slow_grid(points: int, **extra) -> dict:
-    """Jobs of about half a second each (one point after another on one worker)."""
+    """Jobs of about half a second each (one point after another on one worker: see SLOW_WORKER)."""
     return tiny_grid(grid={"rewards.r1": [round(0.1 + 0.8 * k / max(1, points - 1), 6) for k in range(points)]},
                      training={"q_steps": 6_000_000, "w_steps": 1_000_000, "test_steps": 1000}, **extra)
+
+
+#: The worker for a slow grid: it holds one job ahead of the one it runs (batches of a tenth of a
+#: second), so a command sent once a first result is in lands while jobs are still queued — with
+#: the default second of work a batch, a worker leases two half-second jobs at a time and may hold
+#: the whole of a small sweep before a command's process has started.
+SLOW_WORKER = ("--batch-seconds", "0.1")
 
 
 def test_cancel_stops_a_sweep_keeps_what_is_done_and_the_workers_go_on(tmp_path):
     c = Cluster(tmp_path, lease_seconds=3)
     try:
         c.start_coordinator()
-        c.start_worker()
+        c.start_worker(*SLOW_WORKER)
         sweep = c.submit(slow_grid(8))
         wait_for(lambda: c.sweep_status(sweep)["counts"]["done"] >= 1, 120, 0.1, "a first result")
         out = steer(c, "cancel", sweep)
@@ -68,7 +75,7 @@ def test_pause_and_resume_lose_and_repeat_nothing_across_a_coordinator_restart(t
     c = Cluster(tmp_path, lease_seconds=3)
     try:
         c.start_coordinator()
-        c.start_worker()
+        c.start_worker(*SLOW_WORKER)
         sweep = c.submit(slow_grid(6))
         wait_for(lambda: c.sweep_status(sweep)["counts"]["done"] >= 1, 120, 0.1, "a first result")
         assert "now paused" in steer(c, "pause", sweep)
@@ -308,7 +315,7 @@ def test_every_transition_survives_a_coordinator_killed_right_after_it(cluster):
         cluster.start_coordinator()
 
     cluster.start_coordinator()
-    cluster.start_worker()
+    cluster.start_worker(*SLOW_WORKER)
     stopped = cluster.submit(slow_grid(6, name="stopped"))
     wait_for(lambda: cluster.sweep_status(stopped)["counts"]["done"] >= 1, 120, 0.1, "a first result")
     steer(cluster, "cancel", stopped)
