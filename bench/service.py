@@ -60,7 +60,7 @@ from typing import Any
 import yaml
 
 from coordinator.store import Store
-from wsweep.cluster import LocalCluster, wait_for
+from wsweep.cluster import LocalCluster, descendants, wait_for
 
 
 def machine() -> str:
@@ -154,10 +154,9 @@ def throughput(workers: int) -> None:
 
 
 def tree_cpu_seconds(process: subprocess.Popen) -> float:
-    """User + system CPU seconds of a process and its children (a worker's pool) so far."""
-    children = Path(f"/proc/{process.pid}/task/{process.pid}/children").read_text().split()
+    """User + system CPU seconds of a process and those below it (a worker's pool) so far."""
     total = 0.0
-    for pid in [process.pid, *map(int, children)]:
+    for pid in [process.pid, *descendants(process.pid)]:
         with contextlib.suppress(FileNotFoundError):  # ended meanwhile
             total += cpu_seconds(pid)
     return total

@@ -22,7 +22,7 @@ from wcore.train import run_job
 from wire import protocol as p
 from wire.zconf import ZenohOptions
 from wsweep.client import RemoteService, ServiceError
-from wsweep.cluster import wait_for
+from wsweep.cluster import descendants, wait_for
 
 pytestmark = pytest.mark.cluster
 
@@ -203,25 +203,6 @@ def test_embedded_run_replaces_a_worker_process_past_a_jobs_time_limit(tmp_path)
     assert "Best foragers (highest F)" in proc.stdout
 
 
-def _descendants(pid: int) -> set[int]:
-    """The processes below ``pid`` now (children, their children, ...)."""
-    parents = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                stat = Path(f"/proc/{entry}/stat").read_text()
-            except OSError:
-                continue
-            parents[int(entry)] = int(stat.rsplit(")", 1)[1].split()[1])
-    found, todo = set(), [pid]
-    while todo:
-        above = todo.pop()
-        below = [child for child, parent in parents.items() if parent == above]
-        found.update(below)
-        todo.extend(below)
-    return found
-
-
 def _running(pid: int) -> bool:
     try:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
@@ -236,7 +217,7 @@ def test_worker_processes_stop_when_their_pool_process_is_killed(cluster):
     cluster.start_coordinator()
     pool = cluster.start_worker(procs=2)
     wait_for(lambda: len(cluster.connect().status(None)["workers"]) == 2, 60, what="both worker processes")
-    below = _descendants(pool.pid)
+    below = descendants(pool.pid)
     assert len(below) >= 3, below  # the fork server and the two worker processes (and a resource tracker)
     os.kill(pool.pid, signal.SIGKILL)
     pool.wait(10)

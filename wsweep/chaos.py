@@ -49,7 +49,7 @@ from wcore import codec, ga
 from wcore.search import objective_values
 from wcore.sweep import parse_sweep_text
 from wcore.train import run_job
-from wsweep.cluster import LocalCluster
+from wsweep.cluster import LocalCluster, descendants
 
 #: Jobs of about a third of a second: long enough to be killed mid-job, short enough for a test.
 TRAINING = {"q_steps": 1_500_000, "w_steps": 500_000, "test_steps": 2000}
@@ -170,26 +170,10 @@ class Processes(LocalCluster):
         proc = self.slots[slot]
         if proc.poll() is not None:
             return None
-        below = _descendants(proc.pid)  # the pool's worker process, forked by its fork server
+        below = descendants(proc.pid)  # the pool's worker process, forked by its fork server
         text = (self.workdir / f"worker{slot}.log").read_text(errors="replace")
         ids = [found for pid in below for found in re.findall(rf"worker\[{pid}\] worker (\S+) started", text)]
         return ids[-1] if ids else None
-
-
-def _descendants(pid: int) -> list[str]:
-    """The ids of the processes below ``pid`` now (its children, theirs, ...)."""
-    found, todo = [], [str(pid)]
-    while todo:
-        above = todo.pop()
-        below = []
-        for task in Path(f"/proc/{above}/task").glob("*"):  # each thread's children (any may start one)
-            try:
-                below += (task / "children").read_text().split()
-            except OSError:  # it has just exited
-                continue
-        found.extend(below)
-        todo.extend(below)
-    return found
 
 
 # -- the chaos -----------------------------------------------------------------------

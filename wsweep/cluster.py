@@ -50,6 +50,23 @@ def free_port() -> int:
             return port
 
 
+def descendants(pid: int) -> list[int]:
+    """The processes below process ``pid`` now: its children, theirs, ... (a pool's worker processes
+    are its fork server's children)."""
+    found, todo = [], [pid]
+    while todo:
+        above = todo.pop()
+        below = []
+        for task in Path(f"/proc/{above}/task").glob("*"):  # each thread's children: any thread may start one
+            try:
+                below += map(int, (task / "children").read_text().split())
+            except OSError:  # it has just exited
+                continue
+        found += below
+        todo += below
+    return found
+
+
 def wait_for(predicate: Callable[[], Any], timeout: float = 60, every: float = 0.1, what: str = "condition") -> Any:
     """Poll ``predicate`` until it returns something true (returned), or raise TimeoutError."""
     deadline = time.monotonic() + timeout
