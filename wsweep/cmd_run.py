@@ -23,9 +23,6 @@ from wsweep.cluster import LocalCluster
 from wsweep.cmd_results import print_results
 from wsweep.sweeps import read_config, submit, wait
 
-#: How often the sweep's progress is asked for: its end is seen within this long.
-POLL_SECONDS = 0.1
-
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
@@ -58,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
         sweep_id = submit(remote, args.config, text, args.overrides)
         print(f"sweep {sweep_id} '{config.name}': {config.n_jobs} jobs on {args.workers} local workers, "
               f"store {args.db}", flush=True)
-        wait(remote, sweep_id, poll=POLL_SECONDS, check=lambda: _check_workers(cluster))
+        wait(remote, sweep_id, check=lambda: _check_workers(cluster))
         print_results(remote.results(sweep_id), "F", args.top)
     except KeyboardInterrupt:
         print(f"\ninterrupted: the store {args.db} keeps the sweep; carry it on with "

@@ -19,7 +19,11 @@ class Progress:
         self.width = width
         self.started = time.monotonic()
         self.first_done: int | None = None
+        # (when, jobs done) at the first update that saw a job end: the rate is measured from there,
+        # the sweep's start-up (its workers' first leases, its first jobs) left out
+        self.counting_from: tuple[float, int] | None = None
         self.last_print = 0.0
+        self.seconds_left: float | None = None  # at the rate so far, as of the last update (None: unknown)
 
     def update(self, sweep: dict[str, Any], workers: int) -> None:
         c = sweep["counts"]
@@ -29,10 +33,14 @@ class Progress:
         now = time.monotonic()
         if self.first_done is None:
             self.first_done = done
+        if self.counting_from is None and done > self.first_done:
+            self.counting_from = (now, done)
+        since, counted = self.counting_from or (now, done)
+        rate = (done - counted) / (now - since) if now > since else 0.0
         elapsed = now - self.started
-        rate = (done - self.first_done) / elapsed if elapsed > 0 else 0.0
         left = sweep["total"] - done if not searched else None
-        eta = f"ETA {_duration(left / rate)}" if rate > 0 and left is not None else "ETA -"
+        self.seconds_left = left / rate if rate > 0 and left is not None else None
+        eta = f"ETA {_duration(self.seconds_left)}" if self.seconds_left is not None else "ETA -"
         filled = int(self.width * done / total) if total else self.width
         bar = "#" * filled + "." * (self.width - filled)
         gen = ""

@@ -38,7 +38,13 @@ def submit(service: RemoteService, path: str, text: str, overrides: list[str]) -
     return service.submit(text, path, overrides)["sweep_id"]
 
 
-def wait(service: RemoteService, sweep_id: int, poll: float = 0.5, progress: Progress | None = None,
+#: How often a sweep followed to its end is asked for its status: every POLL seconds, and more
+#: often as its end nears, down to every SOONEST seconds (:func:`next_poll`).
+POLL = 1.0
+SOONEST = 0.05
+
+
+def wait(service: RemoteService, sweep_id: int, progress: Progress | None = None,
          check: Callable[[], None] | None = None) -> dict[str, Any]:
     """Poll the sweep's status until it is no longer running; returns its last status.
 
@@ -54,4 +60,15 @@ def wait(service: RemoteService, sweep_id: int, poll: float = 0.5, progress: Pro
         if sweep["state"] != SweepState.RUNNING:
             progress.close()
             return sweep
-        time.sleep(poll)
+        time.sleep(next_poll(progress.seconds_left))
+
+
+def next_poll(seconds_left: float | None) -> float:
+    """Seconds until the next status poll of a sweep expected to end in ``seconds_left`` (None: not
+    known, as for a search): POLL while its end is further than four times that, then a quarter
+    of the time left, down to SOONEST — so its end is seen within about SOONEST seconds unless the
+    estimate was four times too long, with a poll a second rather than ten while it runs (each
+    costs the coordinator a status document)."""
+    if seconds_left is None:
+        return POLL
+    return min(POLL, max(SOONEST, seconds_left / 4))

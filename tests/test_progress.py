@@ -1,0 +1,40 @@
+"""Following a sweep to its end (``wsweep run``, ``wsweep submit --wait``): the progress line and how
+often the sweep is asked for its status."""
+
+import io
+import time
+
+from wsweep.progress import Progress
+from wsweep.sweeps import POLL, SOONEST, next_poll
+
+
+def sweep(done: int, total: int = 100, kind: str = "grid") -> dict:
+    counts = {"done": done, "failed": 0, "queued": total - done, "leased": 0}
+    return {"kind": kind, "total": total, "state": "running", "counts": counts, "trials": 0}
+
+
+def test_a_followed_sweep_is_polled_each_second_and_more_often_as_its_end_nears():
+    assert next_poll(None) == POLL == 1.0  # a search: its end is not known ahead
+    assert next_poll(3600.0) == POLL
+    assert next_poll(2.0) == 0.5  # a quarter of the time left: the end is seen soon after it comes
+    assert next_poll(0.6) == 0.15
+    assert next_poll(0.01) == next_poll(0.0) == SOONEST  # never busier than this
+
+
+def test_the_progress_line_knows_the_seconds_left_at_the_rate_since_the_first_jobs_ended():
+    stream = io.StringIO()
+    progress = Progress(stream, every=0.0)  # a line at every update
+    progress.update(sweep(0), 2)
+    time.sleep(0.1)  # the start-up: no job ends
+    progress.update(sweep(20), 2)
+    assert progress.seconds_left is None and "ETA -" in stream.getvalue().splitlines()[-1]  # no rate yet
+    since, counted = progress.counting_from
+    assert counted == 20
+    time.sleep(0.2)
+    progress.update(sweep(60), 2)
+    # 40 jobs in the time since the update that saw the first 20, 40 left: as long again
+    assert 0.2 <= progress.seconds_left <= time.monotonic() - since
+    assert "60/100 jobs" in stream.getvalue().splitlines()[-1]
+    progress.update(sweep(10, kind="optuna"), 2)
+    assert progress.seconds_left is None  # a search's total is at most: no end foreseen
+    assert "ETA -" in stream.getvalue().splitlines()[-1]
