@@ -169,8 +169,9 @@ class LocalCluster:
         return worker
 
     def start_pool(self, procs: int, log_level: int = logging.INFO) -> Pool:
-        """Start ``procs`` worker processes as children of this process, supervised from a thread of
-        it (as ``wsweep worker`` does from a process of its own); they log to this process's stderr."""
+        """Start ``procs`` worker processes, forked by this process's fork server and supervised from a
+        thread of it (as ``wsweep worker`` does from a process of its own; the thread starts them, so
+        this one need not wait for the fork server to load); they log to this process's stderr."""
         self.pool = Pool(WorkerSettings(self.client_options(), log_level=log_level), procs, own_sessions=True)
         self._supervisor = threading.Thread(target=self.pool.run, name="pool", daemon=True)
         self._supervisor.start()
