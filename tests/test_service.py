@@ -225,6 +225,30 @@ def test_worker_processes_stop_when_their_pool_process_is_killed(cluster):
     wait_for(lambda: cluster.connect().status(None)["workers"] == [], 20, what="their liveliness tokens to vanish")
 
 
+def _environ(pid: int) -> dict[str, str]:
+    entries = Path(f"/proc/{pid}/environ").read_bytes().decode().split("\0")
+    return dict(entry.split("=", 1) for entry in entries if "=" in entry)
+
+
+def test_wsweep_processes_run_numpys_blas_on_one_thread_unless_told_otherwise(cluster, monkeypatch):
+    """The processes a ``wsweep`` command starts import numpy with one BLAS thread
+    (:data:`wsweep.cli.BLAS_THREADS`), not OpenBLAS's thread a core; a value the user set is kept.
+    (A process's own setting is not in its /proc environ: the worker pool's processes show it.)"""
+    cluster.start_coordinator()
+    pools = {}
+    for value in (None, "3"):
+        if value is None:
+            monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+        else:
+            monkeypatch.setenv("OPENBLAS_NUM_THREADS", value)
+        pools[value] = cluster.start_worker(procs=2)
+    wait_for(lambda: len(cluster.connect().status(None)["workers"]) == 4, 60, what="four worker processes")
+    for value, expected in ((None, "1"), ("3", "3")):
+        below = descendants(pools[value].pid)
+        assert len(below) >= 3, below  # the fork server and the two worker processes (and a resource tracker)
+        assert {_environ(pid).get("OPENBLAS_NUM_THREADS") for pid in below} == {expected}
+
+
 def test_an_interrupted_embedded_run_stops_its_workers_in_order_and_its_store_carries_on(tmp_path):
     """Ctrl-C (SIGINT to the run's process group, as a terminal sends it) reaches the run alone: its
     workers finish the job in hand, store it and hand back the rest before the coordinator stops, so

@@ -21,6 +21,11 @@ from worker import forkserver
 #: The commands that start worker processes: their fork server is started first thing
 #: (:mod:`worker.forkserver`), to load numba and the kernel while the command imports the rest.
 POOL_COMMANDS = ("run", "worker")
+#: numpy's BLAS runs one thread in each process that ``wsweep`` starts (unless the environment says
+#: otherwise): none multiplies matrices, and workers are a process per core already.  OpenBLAS's
+#: pool of a thread per core, started at each ``import numpy``, cost ~0.07 s of CPU a process while
+#: a run's processes start at once on a few cores.
+BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1"}
 #: The subcommands, in the order ``wsweep --help`` lists them.
 COMMANDS = ("train", "run", "coordinator", "worker", "submit", "status", "results", "cancel", "pause", "resume",
             "retry", "extend", "delete", "compare", "export", "import", "show", "plot", "replay", "dashboard")
@@ -46,6 +51,8 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    for name, value in BLAS_THREADS.items():  # before numpy is imported here or in a process started
+        os.environ.setdefault(name, value)
     command = next((word for word in argv if not word.startswith("-")), None)
     if command in POOL_COMMANDS and not {"-h", "--help"} & set(argv):
         forkserver.start()
