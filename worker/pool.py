@@ -42,9 +42,9 @@ class WorkerSettings:
     log_level: int = logging.INFO
 
 
-def run_worker(settings: WorkerSettings, watch_parent: bool = False) -> Stats:
-    """Run one worker in this process until it is stopped, idle or done; with ``watch_parent``
-    (a pool's child), also once the pool's process is gone."""
+def run_worker(settings: WorkerSettings) -> Stats:
+    """Run one worker in this process, a pool's child, until it is stopped, idle or done, or the
+    pool's process is gone."""
     logging.basicConfig(level=settings.log_level, format="%(asctime)s %(name)s[%(process)d] %(message)s")
     where = ", ".join(settings.zenoh.connect) or "a router found by scouting"
     log.info("connecting to %s", where)
@@ -52,8 +52,7 @@ def run_worker(settings: WorkerSettings, watch_parent: bool = False) -> Stats:
         worker = Worker(session, max_jobs=settings.max_jobs, idle_exit=settings.idle_exit,
                         batch_seconds=settings.batch_seconds)
         _stop_on_signals(worker)
-        if watch_parent:
-            threading.Thread(target=_watch_parent, args=(worker,), daemon=True).start()
+        threading.Thread(target=_watch_parent, args=(worker,), daemon=True).start()
         log.info("worker %s started", worker.id)
         stats = worker.run()
         log.info("worker %s stopped: %d done, %d failed", worker.id, stats.done, stats.failed)
@@ -66,7 +65,7 @@ def _child(settings: WorkerSettings, own_session: bool) -> None:
     interpreter's teardown (numba's takes 0.1-0.2 s): its session is closed and its log flushed."""
     if own_session:
         os.setsid()
-    run_worker(settings, watch_parent=True)
+    run_worker(settings)
     logging.shutdown()
     os._exit(0)
 
