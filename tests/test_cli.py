@@ -1,5 +1,7 @@
 """The CLI documents itself: every command has help with an example, and the README names it."""
 
+import json
+import os
 from pathlib import Path
 
 import pytest
@@ -39,3 +41,21 @@ def test_a_bad_namespace_is_refused_naming_the_flag(command, name, tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert "error: --namespace: expects key chunks" in proc.stderr
     assert not (tmp_path / "never.db").exists()
+
+
+def test_the_program_writes_all_its_output_through_a_pipe_and_keeps_its_exit_status(tmp_path):
+    """``wsweep`` ends without the interpreter's teardown (:func:`wsweep.cli.entry`): what a command
+    printed into a pipe's buffer is still written, whole, and the command's exit status is the
+    program's — 0 for a sweep's results, 2 for a bad flag's value.  (Its output block-buffered, as
+    into any pipe unless PYTHONUNBUFFERED is set.)"""
+    env = {name: value for name, value in os.environ.items() if name != "PYTHONUNBUFFERED"}
+    config = tmp_path / "one.yaml"
+    config.write_text("name: one\nkind: grid\ngrid: {rewards.r1: [0.5]}\n"
+                      "training: {q_steps: 200, w_steps: 200, test_steps: 100}\n")
+    db = tmp_path / "one.db"
+    wsweep("run", str(config), "--workers", "1", "--db", str(db), check=True)
+    proc = wsweep("results", "latest", "--db", str(db), "--json", env=env)  # one document, printed unflushed
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["sweep"]["state"] == "done"
+    proc = wsweep("run", str(config), "--workers", "0", "--db", str(db), env=env)
+    assert proc.returncode == 2 and "--workers: must be >= 1, got 0" in proc.stderr

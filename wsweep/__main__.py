@@ -1,5 +1,3 @@
-import sys
+from wsweep.cli import entry
 
-from wsweep.cli import main
-
-sys.exit(main())
+entry()

@@ -4,14 +4,18 @@ Each subcommand lives in its own module ``wsweep.cmd_<name>`` with two functions
 ``add_parser(subparsers)`` declares it (help text with an example) and
 ``run(args) -> int`` carries it out.  Bad input raises :class:`wcore.job.JobError`
 (or :class:`wsweep.cli.UsageError`), which ``main`` prints and turns into exit status 2.
+The ``wsweep`` program (and ``python -m wsweep``) is :func:`entry`: ``main``, then the end.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import logging
 import os
 import sys
+from typing import NoReturn
 
 import zenoh
 
@@ -78,6 +82,20 @@ def main(argv: list[str] | None = None) -> int:
         return 1
 
 
+def entry() -> NoReturn:
+    """The program: :func:`main`, then the process ends without the interpreter's teardown of its
+    modules (~40 ms with numpy and Zenoh's bindings loaded, which a script calling ``wsweep``
+    waits for), as the coordinator and the worker processes do.  A command has closed its
+    sessions, stores and files and stopped its processes by the time ``main`` returns; what
+    is left in the standard streams' buffers is written here."""
+    code = main()
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(BrokenPipeError, ValueError):  # the reader left; or the stream was closed
+            stream.flush()
+    os._exit(code)
+
+
 def _unavailable(exc: Exception) -> bool:
     """Whether ``exc`` says that the service or the store cannot do what was asked (exit status 1).
     Their modules are imported here, not above: with numpy behind them, they would hold back
@@ -89,4 +107,4 @@ def _unavailable(exc: Exception) -> bool:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

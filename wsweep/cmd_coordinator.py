@@ -5,10 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
-import os
 import signal
-import sys
-from typing import NoReturn
 
 from coordinator.service import Coordinator
 from wire.access import Credentials, ensure_credentials, is_loopback
@@ -50,7 +47,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(run=run)
 
 
-def run(args: argparse.Namespace) -> NoReturn:
+def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=log_level(args), format="%(asctime)s %(name)s %(message)s")
     options = options_from_args(args).with_defaults("router", [DEFAULT_LISTEN])
     exposed = [endpoint for endpoint in options.listen if not is_loopback(endpoint)]
@@ -72,12 +69,7 @@ def run(args: argparse.Namespace) -> NoReturn:
         coordinator.serve()
     except KeyboardInterrupt:
         coordinator.stop()
-    # Its store and its session are closed: the process ends without the interpreter's teardown of
-    # its modules (~55 ms on a 2-core Xeon, which `wsweep run` waits for at its end).
-    logging.shutdown()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(0)
+    return 0  # its store and its session are closed (the program then ends at once: wsweep.cli.entry)
 
 
 def _how_to_join(listen: list[str], creds: Credentials | None, namespace: str | None) -> list[str]:
