@@ -7,12 +7,16 @@ the compiled loop of the paper's method (W-learning) loaded from numba's cache â
 or compiled, the first time on a machine â€” by one tiny job.  So N worker
 processes cost one import and one load (0.4-0.5 s of CPU on a 2-core Xeon)
 instead of N, and their first jobs start at once.  Nothing here opens a Zenoh
-session: the fork server never has one to fork.
+session: the fork server never has one to fork.  And the fork server, once the
+process that started it is gone, ends without tearing down what it loaded
+(:func:`end_at_once`).
 """
 
 from __future__ import annotations
 
+import atexit
 import logging
+import os
 
 from wcore.config import job_from_config
 from wcore.train import run_job
@@ -33,4 +37,18 @@ def warm() -> None:
         log.exception("could not load the compiled kernel ahead of the worker processes")
 
 
+#: The fork server's process (its children are forked from it, and end as multiprocessing makes them).
+SERVER = os.getpid()
+
+
+def end_at_once() -> None:
+    """At the fork server's exit (once the process that started it is gone): end without the
+    interpreter's teardown of numba and the rest, 0.15-0.3 s of CPU on a 2-core Xeon that a reader
+    of the command's output waited for (the server holds the command's standard streams, which
+    its worker processes log to).  It holds nothing else to close."""
+    if os.getpid() == SERVER:
+        os._exit(0)
+
+
+atexit.register(end_at_once)
 warm()
