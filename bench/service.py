@@ -25,8 +25,9 @@
                 worker against two (and a bare forked Pool(1) against Pool(2)); in four rounds of
                 runs and their Pools, the order turning: best and mean, with where the best run's
                 seconds went (when the sweep was submitted, each worker's first lease and
-                last result, the exit); and last, the machine's own two-process scaling: the
-                3-seed grid's jobs split over two processes, timed once both have started.
+                last result, the exit); then the machine's own two-process scaling: the
+                3-seed grid's jobs split over two processes, timed once both have started;
+                last, how long after ``wsweep run`` exits a reader of its output sees the end.
 
 ``throughput`` also reports the coordinator's CPU time per result stored (its process
 CPU seconds over the sweep / results), the cost that bounds how many workers one
@@ -52,6 +53,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -499,6 +501,29 @@ def startup(workers: int, repeat: int = 4) -> None:
         one, two = min(split(paper, 1) for _ in range(3)), min(split(paper, 2) for _ in range(3))
         print(f"startup: the machine, start-up left out (best of 3): the 375 jobs in one process {one:.2f} s, "
               f"split over two {two:.2f} s -> {one / (2 * two):.3f}")
+        waits = [piped(f"{tmp}/piped-{k}.db", workers) for k in range(3)]
+        print(f"startup: a reader of the run's output (a pipe, as `wsweep run | tee`) sees its end "
+              f"{1e3 * min(waits):.0f}-{1e3 * max(waits):.0f} ms after the command exits (3 runs)")
+
+
+def piped(db: str, workers: int) -> float:
+    """Seconds from ``wsweep run``'s exit (paper grid, one seed a point) to the end of its output
+    read through a pipe: until every process holding the pipe has let go of it."""
+    argv = [sys.executable, "-m", "wsweep", "run", "configs/paper-systematic.yaml", "--workers", str(workers),
+            "--db", db, "--set", "replicates=1"]
+    exited: list[float] = []
+
+    def watch(proc: subprocess.Popen) -> None:
+        proc.wait()
+        exited.append(time.perf_counter())
+
+    with subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT) as proc:
+        watcher = threading.Thread(target=watch, args=(proc,))
+        watcher.start()
+        proc.stdout.read()
+        ended = time.perf_counter()
+        watcher.join()
+    return max(0.0, ended - exited[0])
 
 
 def main() -> None:
