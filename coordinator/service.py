@@ -118,8 +118,9 @@ class Coordinator:
         self.stopping.set()
         self.inbox.put(None)
 
-    def serve(self) -> None:
-        """Take the store's lock, open the store and the session, and serve until :meth:`stop`."""
+    def serve(self, on_ready: Callable[[], None] | None = None) -> None:
+        """Take the store's lock, open the store and the session, and serve until :meth:`stop`;
+        ``on_ready`` is called once the session listens and the queryables are declared."""
         self.store = Store(self.db_path, create=True)  # refuses a store it cannot use, saying why
         try:
             listen = ", ".join(self.zenoh_options.listen) or "no endpoint"
@@ -139,6 +140,8 @@ class Coordinator:
                     p.KEY_WAKE, congestion_control=zenoh.CongestionControl.BLOCK
                 )
                 self.ready.set()
+                if on_ready is not None:
+                    on_ready()
                 self._loop()
                 for entity in entities:
                     entity.undeclare()

@@ -31,6 +31,7 @@ from wcore.config import MAX_CONFIG_TEXT, load_yaml
 from wcore.validate import JobError
 from wire import protocol as p
 from wsweep.cli import main
+from wsweep.cluster import free_port
 
 CORPUS_DIR = Path(__file__).parent / "bad_configs"
 CORPUS = sorted(CORPUS_DIR.glob("*.yaml"))
@@ -198,3 +199,24 @@ def test_an_error_quotes_a_huge_value_cut_short(config):
         parse_sweep({**base, **config})
     assert "is only for kind" not in str(caught.value)  # the value itself was refused
     assert len(str(caught.value)) < 400, str(caught.value)[:500]
+
+
+def test_a_coordinator_on_a_taken_endpoint_says_so_and_a_client_names_where_it_failed(cluster, tmp_path):
+    """A second coordinator told to listen where another already does (a store of its own) exits 1
+    saying which endpoint it cannot serve on and why, in a line — no traceback, no places in
+    Zenoh's sources, and no "listening" announced first; a user command that reaches no
+    coordinator names the endpoint it tried, as plainly."""
+    cluster.start_coordinator()
+    proc = subprocess.run([sys.executable, "-m", "wsweep", "coordinator", "--listen", cluster.endpoint,
+                           "--no-multicast-scouting", "--db", str(tmp_path / "second.db")],
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1, proc.stderr
+    said = [line for line in proc.stderr.splitlines() if line.startswith("wsweep coordinator: error:")]
+    assert said and f"cannot serve on {cluster.endpoint}" in said[0] and "Address already in use" in said[0], said
+    assert "Traceback" not in proc.stderr and ".rs:" not in said[0]
+    assert "listening on" not in proc.stdout, proc.stdout
+    free = f"tcp/127.0.0.1:{free_port()}"
+    proc = subprocess.run([sys.executable, "-m", "wsweep", "status", "--connect", free, "--no-multicast-scouting"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1 and f"error: cannot connect to {free}" in proc.stderr, proc.stderr
+    assert ".rs:" not in proc.stderr, proc.stderr

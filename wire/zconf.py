@@ -27,6 +27,15 @@ NAMESPACE = re.compile(r"[A-Za-z0-9_.-]+(/[A-Za-z0-9_.-]+)*")
 MAX_NAMESPACE = 100
 
 
+#: Where in Zenoh's Rust sources an error was raised, as its messages say it (" at /path/x.rs:61.").
+_RUST_PLACE = re.compile(r"\s*at \S+\.rs:\d+\.?")
+
+
+def zenoh_reason(exc: Exception) -> str:
+    """A Zenoh error's message for a user: without the places in Zenoh's sources it names."""
+    return _RUST_PLACE.sub("", str(exc)).strip()
+
+
 def check_namespace(name: str) -> str:
     """``name`` if it is a namespace (:data:`NAMESPACE`); else a JobError naming ``--namespace``."""
     if len(name) > MAX_NAMESPACE or not NAMESPACE.fullmatch(name):

@@ -16,7 +16,7 @@ from coordinator.documents import job_document, status_document, sweep_report
 from coordinator.store import Store
 from wcore.validate import JobError
 from wire import protocol as p
-from wire.zconf import ZenohOptions
+from wire.zconf import ZenohOptions, zenoh_reason
 
 #: How long a user's request may wait for the coordinator.
 TIMEOUT = 30.0
@@ -117,5 +117,6 @@ def connect(options: ZenohOptions) -> zenoh.Session:
         return zenoh.open(options.to_config())
     except zenoh.ZError as exc:
         where = ", ".join(options.connect) or "any router found by scouting"
-        raise ServiceError(f"cannot connect to {where}: {exc} (is the coordinator running? one listening beyond "
-                           "loopback admits only holders of its role files: pass -c user.json5)") from None
+        raise ServiceError(f"cannot connect to {where}: {zenoh_reason(exc)} (is the coordinator running? one "
+                           "listening beyond loopback admits only holders of its role files: pass -c user.json5)"
+                           ) from None

@@ -7,10 +7,13 @@ import dataclasses
 import logging
 import signal
 
+import zenoh
+
 from coordinator.service import Coordinator
 from wire.access import Credentials, ensure_credentials, is_loopback
-from wire.zconf import add_zenoh_arguments, options_from_args
+from wire.zconf import add_zenoh_arguments, options_from_args, zenoh_reason
 from wsweep.args import add_parent, add_verbosity, log_level, watch_parent
+from wsweep.client import ServiceError
 
 DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
 
@@ -59,16 +62,21 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, lambda *_: coordinator.stop())
     if args.parent is not None:
         watch_parent(args.parent, coordinator.stop)
-    print(f"wsweep coordinator: store {args.db}, listening on {', '.join(options.listen)}", flush=True)
-    for line in _how_to_join(options.listen, creds, options.namespace):
-        print(line, flush=True)
-    if exposed and args.insecure:
-        log.warning("listening on %s with no authentication (--insecure): anyone who reaches the port may "
-                    "submit sweeps, lease jobs, and forge or read results", ", ".join(exposed))
+
+    def listening() -> None:  # said once its session listens, not before
+        print(f"wsweep coordinator: store {args.db}, listening on {', '.join(options.listen)}", flush=True)
+        for line in _how_to_join(options.listen, creds, options.namespace):
+            print(line, flush=True)
+        if exposed and args.insecure:
+            log.warning("listening on %s with no authentication (--insecure): anyone who reaches the port may "
+                        "submit sweeps, lease jobs, and forge or read results", ", ".join(exposed))
+
     try:
-        coordinator.serve()
+        coordinator.serve(on_ready=listening)
     except KeyboardInterrupt:
         coordinator.stop()
+    except zenoh.ZError as exc:  # its session: an endpoint taken or not this machine's, a TLS file unreadable
+        raise ServiceError(f"cannot serve on {', '.join(options.listen)}: {zenoh_reason(exc)}") from None
     return 0  # its store and its session are closed (the program then ends at once: wsweep.cli.entry)
 
 
