@@ -121,6 +121,7 @@ class Coordinator:
     def serve(self, on_ready: Callable[[], None] | None = None) -> None:
         """Take the store's lock, open the store and the session, and serve until :meth:`stop`;
         ``on_ready`` is called once the session listens and the queryables are declared."""
+        config = self.zenoh_options.to_config()  # a config Zenoh refuses is refused before the store is made
         self.store = Store(self.db_path, create=True)  # refuses a store it cannot use, saying why
         try:
             listen = ", ".join(self.zenoh_options.listen) or "no endpoint"
@@ -130,7 +131,7 @@ class Coordinator:
             raise
         try:
             self._grace_until = self.clock() + RECONNECT_GRACE
-            with zenoh.open(self.zenoh_options.to_config()) as session:
+            with zenoh.open(config) as session:
                 self.session = session
                 entities = [session.declare_queryable(key, self._enqueue_query(key)) for key in self._handlers]
                 entities.append(

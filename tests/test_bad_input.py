@@ -205,7 +205,8 @@ def test_a_coordinator_on_a_taken_endpoint_says_so_and_a_client_names_where_it_f
     """A second coordinator told to listen where another already does (a store of its own) exits 1
     saying which endpoint it cannot serve on and why, in a line — no traceback, no places in
     Zenoh's sources, and no "listening" announced first; a user command that reaches no
-    coordinator names the endpoint it tried, as plainly."""
+    coordinator names the endpoint it tried, as plainly; an endpoint Zenoh cannot read is a usage
+    error naming the flag, before any store is made."""
     cluster.start_coordinator()
     proc = subprocess.run([sys.executable, "-m", "wsweep", "coordinator", "--listen", cluster.endpoint,
                            "--no-multicast-scouting", "--db", str(tmp_path / "second.db")],
@@ -220,3 +221,8 @@ def test_a_coordinator_on_a_taken_endpoint_says_so_and_a_client_names_where_it_f
                           cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 1 and f"error: cannot connect to {free}" in proc.stderr, proc.stderr
     assert ".rs:" not in proc.stderr, proc.stderr
+    proc = subprocess.run([sys.executable, "-m", "wsweep", "coordinator", "--listen", "bogus",
+                           "--no-multicast-scouting", "--db", str(tmp_path / "third.db")],
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "error: --listen: Zenoh rejects" in proc.stderr, proc.stderr
+    assert ".rs:" not in proc.stderr and not (tmp_path / "third.db").exists(), proc.stderr

@@ -106,7 +106,7 @@ class ZenohOptions:
             try:
                 conf.insert_json5(key, value)
             except Exception as exc:
-                raise JobError(flag, f"Zenoh rejects {key} = {value}: {exc}") from None
+                raise JobError(flag, f"Zenoh rejects {key} = {value}: {zenoh_reason(exc)}") from None
         return conf
 
     def with_defaults(self, mode: str, listen: list[str] | None = None, wait_for_router: bool = False) -> ZenohOptions:
