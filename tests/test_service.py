@@ -225,6 +225,19 @@ def test_worker_processes_stop_when_their_pool_process_is_killed(cluster):
     wait_for(lambda: cluster.connect().status(None)["workers"] == [], 20, what="their liveliness tokens to vanish")
 
 
+def test_worker_processes_still_connecting_stop_when_their_pool_process_is_killed(cluster):
+    """The same before any coordinator answers: worker processes waiting for their router (none
+    listens) when `wsweep worker` is killed outright end too — they hold no lease yet, but would
+    hold the terminal's output and a core's share of nothing forever."""
+    pool = cluster.start_worker(procs=2)
+    wait_for(lambda: cluster.logs().count("connecting to") >= 2, 60, what="both worker processes connecting")
+    below = descendants(pool.pid)
+    assert len(below) >= 3, below
+    os.kill(pool.pid, signal.SIGKILL)
+    pool.wait(10)
+    wait_for(lambda: not any(map(_running, below)), 20, what="the pool's processes to stop")
+
+
 def _environ(pid: int) -> dict[str, str]:
     entries = Path(f"/proc/{pid}/environ").read_bytes().decode().split("\0")
     return dict(entry.split("=", 1) for entry in entries if "=" in entry)

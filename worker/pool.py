@@ -47,12 +47,13 @@ def run_worker(settings: WorkerSettings) -> Stats:
     pool's process is gone."""
     logging.basicConfig(level=settings.log_level, format="%(asctime)s %(name)s[%(process)d] %(message)s")
     where = ", ".join(settings.zenoh.connect) or "a router found by scouting"
+    watch = _PoolWatch()
     log.info("connecting to %s", where)
     with zenoh.open(settings.zenoh.to_config()) as session:
         worker = Worker(session, max_jobs=settings.max_jobs, idle_exit=settings.idle_exit,
                         batch_seconds=settings.batch_seconds)
         _stop_on_signals(worker)
-        threading.Thread(target=_watch_parent, args=(worker,), daemon=True).start()
+        watch.worker = worker
         log.info("worker %s started", worker.id)
         stats = worker.run()
         log.info("worker %s stopped: %d done, %d failed", worker.id, stats.done, stats.failed)
@@ -195,11 +196,30 @@ def _stop_on_signals(worker: Worker) -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
-def _watch_parent(worker: Worker) -> None:
-    """A pool's child stops (gracefully) when the pool's process is gone (its parent in the sense of
-    :func:`multiprocessing.parent_process`: a forked child's parent process is the fork server)."""
-    parent = multiprocessing.parent_process()
-    while not worker.stopping.wait(1.0):
-        if not parent.is_alive():
-            log.warning("the pool's process %d is gone; stopping", parent.pid)
-            worker.stop()
+class _PoolWatch:
+    """A pool's child watches, from a thread, for the pool's process to be gone (its parent in the
+    sense of :func:`multiprocessing.parent_process`: a forked child's is the fork server, which ends
+    with the pool's process).  Then its worker (:attr:`worker`, once there is one) stops gracefully;
+    before there is one — its session still connecting, maybe to a router that never answers — the
+    process ends at once: it holds nothing yet, and would hold its terminal's output forever."""
+
+    def __init__(self) -> None:
+        self.worker: Worker | None = None
+        self._parent = multiprocessing.parent_process()
+        threading.Thread(target=self._watch, name="pool-watch", daemon=True).start()
+
+    def _watch(self) -> None:
+        while True:
+            worker = self.worker
+            if worker is None:
+                time.sleep(1.0)
+            elif worker.stopping.wait(1.0):
+                return
+            if self._parent.is_alive():
+                continue
+            log.warning("the pool's process %d is gone; stopping", self._parent.pid)
+            if self.worker is None:
+                logging.shutdown()
+                os._exit(1)
+            self.worker.stop()
+            return
