@@ -51,4 +51,5 @@ def run(args: argparse.Namespace) -> int:
         batch_seconds=args.batch_seconds,
         log_level=log_level(args),
     )
+    settings.zenoh.to_config()  # a config Zenoh refuses is refused here, naming the flag, not in each child
     return run_pool(settings, args.procs, args.parent)
