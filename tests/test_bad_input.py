@@ -31,7 +31,7 @@ from wcore.config import MAX_CONFIG_TEXT, load_yaml
 from wcore.validate import JobError
 from wire import protocol as p
 from wsweep.cli import main
-from wsweep.cluster import free_port
+from wsweep.cluster import free_port, wait_for
 
 CORPUS_DIR = Path(__file__).parent / "bad_configs"
 CORPUS = sorted(CORPUS_DIR.glob("*.yaml"))
@@ -226,3 +226,35 @@ def test_a_coordinator_on_a_taken_endpoint_says_so_and_a_client_names_where_it_f
                           cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "error: --listen: Zenoh rejects" in proc.stderr, proc.stderr
     assert ".rs:" not in proc.stderr and not (tmp_path / "third.db").exists(), proc.stderr
+
+
+def test_a_worker_refuses_an_endpoint_zenoh_cannot_read_at_once(tmp_path):
+    """`wsweep worker --connect bogus` is a usage error naming the flag, before any worker process
+    starts (not a worker process failing, and being restarted, for ever)."""
+    proc = subprocess.run([sys.executable, "-m", "wsweep", "worker", "--connect", "bogus", "--no-multicast-scouting",
+                           "--procs", "2"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "wsweep worker: error: --connect: Zenoh rejects" in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_a_run_whose_coordinator_cannot_start_says_why_and_leaves_nothing_running(tmp_path):
+    """`wsweep run` on a store it cannot create: the coordinator's own error, then the run's, exit 1 —
+    not a run waiting for ever for a coordinator that exited; its worker processes end with it."""
+    db = tmp_path / "no" / "such" / "dir" / "sweeps.db"
+    proc = subprocess.run([sys.executable, "-m", "wsweep", "run", str(ROOT / "configs" / "quick.yaml"),
+                           "--workers", "2", "--db", str(db)], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1, proc.stderr
+    assert "cannot open the file" in proc.stderr, proc.stderr
+    assert "wsweep run: error: the coordinator exited with status 1" in proc.stderr, proc.stderr
+    wait_for(lambda: not any(str(db) in cmdline for cmdline in _cmdlines()), 20, what="the run's processes to end")
+
+
+def _cmdlines() -> list[str]:
+    lines = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                lines.append((entry / "cmdline").read_bytes().decode(errors="replace").replace("\0", " "))
+            except OSError:
+                continue
+    return lines

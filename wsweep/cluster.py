@@ -14,6 +14,7 @@ stop by themselves if the parent dies.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import signal
@@ -32,8 +33,10 @@ import zenoh
 from coordinator.lifecycle import SweepState
 from wire.zconf import ZenohOptions
 from worker.pool import Pool, WorkerSettings
-from wsweep.client import RemoteService
+from wsweep.client import RemoteService, ServiceError
 
+#: How long the client session tries to reach the router at a time (:meth:`LocalCluster.connect`).
+CONNECT_TRY_MS = 1000
 #: The ports :func:`free_port` handed out: a port freed again may be the kernel's next pick, and two
 #: clusters of one process (a test's two coordinators, say) must not be given the same.
 _handed_out: set[int] = set()
@@ -145,16 +148,27 @@ class LocalCluster:
         return service
 
     def connect(self) -> RemoteService:
-        """The client session, opened once (after a coordinator restart it reconnects by itself)."""
+        """The client session, opened once (after a coordinator restart it reconnects by itself).
+        While it waits for the router, a second at a time, it gives up if this cluster's coordinator
+        has exited (one that could not start: a store it cannot open, say) rather than wait forever."""
         if self.session is None:
-            self.session = zenoh.open(self.client_options().to_config())
+            options = dataclasses.replace(self.client_options(), cfg=[f"connect/timeout_ms:{CONNECT_TRY_MS}"])
+            while self.session is None:
+                try:
+                    self.session = zenoh.open(options.to_config())
+                except zenoh.ZError:
+                    self._check_coordinator()
             self.service = RemoteService(self.session, timeout=10)
         return self.service
 
-    def _answers(self) -> bool:
+    def _check_coordinator(self) -> None:
+        """Raise ServiceError if this cluster's coordinator has exited."""
         if self.coordinator is not None and self.coordinator.poll() is not None:
-            raise RuntimeError(f"the coordinator exited with status {self.coordinator.returncode}"
-                               + (f":\n{self.logs()}" if self.log_dir else ""))
+            raise ServiceError(f"the coordinator exited with status {self.coordinator.returncode}"
+                               + (f":\n{self.logs()}" if self.log_dir else " (its error is above)"))
+
+    def _answers(self) -> bool:
+        self._check_coordinator()
         try:
             self.service.status(None)
             return True
