@@ -48,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
         raise JobError("--workers", f"must be >= 1, got {args.workers}")
     text, config = read_config(args.config, args.overrides)
     cluster = LocalCluster(args.db, verbosity=("-v",) if args.verbose else ("-q",))
+    sweep_id = None
     try:
         cluster.start_coordinator(wait=False)
         cluster.start_pool(args.workers, logging.DEBUG if args.verbose else logging.WARNING)  # they wait for it
@@ -58,8 +59,11 @@ def run(args: argparse.Namespace) -> int:
         wait(remote, sweep_id, check=lambda: _check_workers(cluster))
         print_results(remote.results(sweep_id), "F", args.top)
     except KeyboardInterrupt:
-        print(f"\ninterrupted: the store {args.db} keeps the sweep; carry it on with "
-              f"'wsweep coordinator --db {args.db}' and 'wsweep worker'", file=sys.stderr)
+        if sweep_id is None:
+            print("\ninterrupted before the sweep was submitted: nothing to carry on", file=sys.stderr)
+        else:
+            print(f"\ninterrupted: the store {args.db} keeps sweep {sweep_id}; carry it on with "
+                  f"'wsweep coordinator --db {args.db}' and 'wsweep worker'", file=sys.stderr)
         raise
     finally:
         cluster.stop()
