@@ -226,6 +226,11 @@ def test_a_coordinator_on_a_taken_endpoint_says_so_and_a_client_names_where_it_f
                           cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "error: --listen: Zenoh rejects" in proc.stderr, proc.stderr
     assert ".rs:" not in proc.stderr and not (tmp_path / "third.db").exists(), proc.stderr
+    (tmp_path / "bad.json5").write_text("{ bad")
+    proc = subprocess.run([sys.executable, "-m", "wsweep", "status", "-c", str(tmp_path / "bad.json5")],
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "error: --config: cannot load Zenoh config" in proc.stderr, proc.stderr
+    assert ".rs:" not in proc.stderr, proc.stderr
 
 
 def test_a_worker_refuses_an_endpoint_zenoh_cannot_read_at_once(tmp_path):

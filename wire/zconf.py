@@ -65,7 +65,8 @@ class ZenohOptions:
             try:
                 conf = zenoh.Config.from_file(self.config_file)
             except Exception as exc:  # zenoh raises ZError with the parser's message
-                raise JobError("--config", f"cannot load Zenoh config {self.config_file!r}: {exc}") from None
+                raise JobError("--config", f"cannot load Zenoh config {self.config_file!r}: "
+                                           f"{zenoh_reason(exc)}") from None
         else:
             conf = zenoh.Config()
         settings = []
