@@ -157,18 +157,18 @@ class LocalCluster:
                 try:
                     self.session = zenoh.open(options.to_config())
                 except zenoh.ZError:
-                    self._check_coordinator()
+                    self.check_coordinator()
             self.service = RemoteService(self.session, timeout=10)
         return self.service
 
-    def _check_coordinator(self) -> None:
+    def check_coordinator(self) -> None:
         """Raise ServiceError if this cluster's coordinator has exited."""
         if self.coordinator is not None and self.coordinator.poll() is not None:
-            raise ServiceError(f"the coordinator exited with status {self.coordinator.returncode}"
-                               + (f":\n{self.logs()}" if self.log_dir else " (its error is above)"))
+            raise ServiceError(f"the coordinator exited with status {self.coordinator.returncode}" + (
+                f":\n{self.logs()}" if self.log_dir else " (any error it gave is above; -v shows more)"))
 
     def _answers(self) -> bool:
-        self._check_coordinator()
+        self.check_coordinator()
         try:
             self.service.status(None)
             return True

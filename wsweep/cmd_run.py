@@ -71,9 +71,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _check_workers(cluster: LocalCluster) -> None:
-    if cluster.coordinator is not None and cluster.coordinator.poll() is not None:
-        raise ServiceError(f"the local coordinator exited (status {cluster.coordinator.returncode}); "
-                           "run with -v to see why")
+    cluster.check_coordinator()
     if cluster.pool.ended.is_set():
         codes = ", ".join(str(child.exitcode) for child in cluster.pool.children)
         raise ServiceError(f"every local worker process exited (exit codes {codes}); run with -v to see why")
