@@ -26,7 +26,7 @@ import pytest
 import zenoh
 
 from coordinator.store import Store
-from tests.service_helpers import ROOT, Cluster
+from tests.service_helpers import ROOT, Cluster, wsweep
 from wcore.config import MAX_CONFIG_TEXT, load_yaml
 from wcore.validate import JobError
 from wire import protocol as p
@@ -208,27 +208,23 @@ def test_a_coordinator_on_a_taken_endpoint_says_so_and_a_client_names_where_it_f
     coordinator names the endpoint it tried, as plainly; an endpoint Zenoh cannot read is a usage
     error naming the flag, before any store is made."""
     cluster.start_coordinator()
-    proc = subprocess.run([sys.executable, "-m", "wsweep", "coordinator", "--listen", cluster.endpoint,
-                           "--no-multicast-scouting", "--db", str(tmp_path / "second.db")],
-                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    proc = wsweep("coordinator", "--listen", cluster.endpoint, "--no-multicast-scouting",
+                  "--db", str(tmp_path / "second.db"), timeout=60)
     assert proc.returncode == 1, proc.stderr
     said = [line for line in proc.stderr.splitlines() if line.startswith("wsweep coordinator: error:")]
     assert said and f"cannot serve on {cluster.endpoint}" in said[0] and "Address already in use" in said[0], said
     assert "Traceback" not in proc.stderr and ".rs:" not in said[0]
     assert "listening on" not in proc.stdout, proc.stdout
     free = f"tcp/127.0.0.1:{free_port()}"
-    proc = subprocess.run([sys.executable, "-m", "wsweep", "status", "--connect", free, "--no-multicast-scouting"],
-                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    proc = wsweep("status", "--connect", free, "--no-multicast-scouting", timeout=60)
     assert proc.returncode == 1 and f"error: cannot connect to {free}" in proc.stderr, proc.stderr
     assert ".rs:" not in proc.stderr, proc.stderr
-    proc = subprocess.run([sys.executable, "-m", "wsweep", "coordinator", "--listen", "bogus",
-                           "--no-multicast-scouting", "--db", str(tmp_path / "third.db")],
-                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    proc = wsweep("coordinator", "--listen", "bogus", "--no-multicast-scouting", "--db", str(tmp_path / "third.db"),
+                  timeout=60)
     assert proc.returncode == 2 and "error: --listen: Zenoh rejects" in proc.stderr, proc.stderr
     assert ".rs:" not in proc.stderr and not (tmp_path / "third.db").exists(), proc.stderr
     (tmp_path / "bad.json5").write_text("{ bad")
-    proc = subprocess.run([sys.executable, "-m", "wsweep", "status", "-c", str(tmp_path / "bad.json5")],
-                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    proc = wsweep("status", "-c", str(tmp_path / "bad.json5"), timeout=60)
     assert proc.returncode == 2 and "error: --config: cannot load Zenoh config" in proc.stderr, proc.stderr
     assert ".rs:" not in proc.stderr, proc.stderr
 
@@ -236,8 +232,7 @@ def test_a_coordinator_on_a_taken_endpoint_says_so_and_a_client_names_where_it_f
 def test_a_worker_refuses_an_endpoint_zenoh_cannot_read_at_once(tmp_path):
     """`wsweep worker --connect bogus` is a usage error naming the flag, before any worker process
     starts (not a worker process failing, and being restarted, for ever)."""
-    proc = subprocess.run([sys.executable, "-m", "wsweep", "worker", "--connect", "bogus", "--no-multicast-scouting",
-                           "--procs", "2"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    proc = wsweep("worker", "--connect", "bogus", "--no-multicast-scouting", "--procs", "2", timeout=60)
     assert proc.returncode == 2 and "wsweep worker: error: --connect: Zenoh rejects" in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr
 
@@ -246,8 +241,7 @@ def test_a_run_whose_coordinator_cannot_start_says_why_and_leaves_nothing_runnin
     """`wsweep run` on a store it cannot create: the coordinator's own error, then the run's, exit 1 —
     not a run waiting for ever for a coordinator that exited; its worker processes end with it."""
     db = tmp_path / "no" / "such" / "dir" / "sweeps.db"
-    proc = subprocess.run([sys.executable, "-m", "wsweep", "run", str(ROOT / "configs" / "quick.yaml"),
-                           "--workers", "2", "--db", str(db)], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    proc = wsweep("run", str(ROOT / "configs" / "quick.yaml"), "--workers", "2", "--db", str(db), timeout=60)
     assert proc.returncode == 1, proc.stderr
     assert "cannot open the file" in proc.stderr, proc.stderr
     assert "wsweep run: error: the coordinator exited with status 1" in proc.stderr, proc.stderr
