@@ -1,5 +1,6 @@
 """The sweep service end to end: a real coordinator, real worker processes, Zenoh on loopback."""
 
+import collections
 import json
 import os
 import signal
@@ -375,6 +376,23 @@ def test_a_worker_told_a_longer_batch_leases_and_reports_in_fewer_messages(clust
         messages[batch] = (len(leases), len({row["stored"] for row in rows}))  # (lease requests, result messages)
     # (the first job is timed alone, and with the kernel's loading; the batch grows as jobs are timed)
     assert messages["0.1"][0] >= 2 * messages["2"][0] and messages["0.1"][1] >= 2 * messages["2"][1], messages
+
+
+def test_a_worker_of_short_jobs_sends_full_result_messages_all_along(cluster):
+    """Outcomes are sent half a batch at a time, or once the oldest waiting has waited half of
+    ``--batch-seconds``: the outcomes left after a message is acknowledged have waited since they
+    were added, not since that message's were — else a worker whose outbox is never empty sends a
+    message for every job after the first half batch_seconds."""
+    cluster.start_coordinator()
+    cluster.start_worker("--batch-seconds", "0.2")
+    values = [round(0.02 * k, 2) for k in range(40)]
+    sweep_id = cluster.submit(tiny_grid(grid={"rewards.r1": values, "rewards.r3": values},  # 1 600 jobs
+                                        training={"q_steps": 100, "w_steps": 100, "test_steps": 100}))
+    cluster.wait_done(sweep_id)
+    per_message = collections.Counter(row["stored"] for row in stored(cluster.db, sweep_id))
+    small = sorted(n for n in per_message.values() if n < 16)
+    # A few small messages are due: while the first jobs are timed (a batch of one), and at the end.
+    assert len(per_message) < 60 and len(small) <= 8, sorted(per_message.values())
 
 
 def test_two_coordinators_on_one_router_network_keep_apart_by_namespace(tmp_path):

@@ -152,13 +152,13 @@ class Worker:
         self.ready: deque[p.Grant] = deque()  # leased, not started
         self.running: p.Grant | None = None
         self.deadline: float | None = None  # when the running job passes its time limit
-        self.outbox: list[tuple[p.Outcome, int]] = []  # outcomes not yet acknowledged, with their sizes
+        # Outcomes not yet acknowledged, oldest first, each with its size and when it was added:
+        self.outbox: list[tuple[p.Outcome, int, float]] = []
         self._idle_since = clock()
         self._next_poll = 0.0
         self._next_send = 0.0
         self._next_renew = clock() + self.lease_seconds / RENEWALS_PER_LEASE
         self._give_up_at = float("inf")  # set when the main thread stops (GIVE_UP_SECONDS)
-        self._outbox_since = 0.0  # when the oldest outcome in the outbox was added
         self._send_failures = 0  # sends in a row that got no acknowledgement
         self._reported_unreachable = False
 
@@ -213,17 +213,19 @@ class Worker:
             self.running = self.ready.popleft()
             if self._need_jobs(self.clock()):
                 self.to_lease.notify()
-        outcome = _sized(self._execute(self.running))
+        outcome = self._execute(self.running)
         with self.cond:
             self.running, self.deadline = None, None
-            first = not self.outbox
-            if first:
-                self._outbox_since = self.clock()
-            self.outbox.append(outcome)
+            first = self._post(outcome)
             self._idle_since = self.clock()
             if first or self._send_due(self._idle_since):  # the first: the sender sets its clock by it
                 self.to_send.notify()
         return True
+
+    def _post(self, outcome: p.Outcome) -> bool:
+        """(Under self.cond.) Put an outcome in the outbox; whether it is the only one there."""
+        self.outbox.append((*_sized(outcome), self.clock()))
+        return len(self.outbox) == 1
 
     def _execute(self, grant: p.Grant) -> p.Outcome:
         started = time.perf_counter()
@@ -273,7 +275,7 @@ class Worker:
             if not self._send_due(now):
                 deadlines = [now + POLL_SECONDS]
                 if self.outbox:
-                    deadlines.append(max(self._next_send, self._outbox_since + self.batch_seconds / 2))
+                    deadlines.append(max(self._next_send, self._oldest_added() + self.batch_seconds / 2))
                 self.to_send.wait(max(0.0, min(deadlines) - now))
         return True
 
@@ -320,9 +322,7 @@ class Worker:
             outcome = p.Outcome(grant.lease, grant.job_id, error=(
                 f"the job passed its time limit (training.time_limit, {Job.from_dict(grant.job).time_limit:.0f} s) "
                 "and was stopped: its worker process was replaced"))
-            if not self.outbox:
-                self._outbox_since = self.clock()
-            self.outbox.append(_sized(outcome))
+            self._post(outcome)
             self.running = self.deadline = None
             self._give_up_at = self.clock() + GIVE_UP_SECONDS
             self.done.set()  # no more leases; the sender sends at once
@@ -341,12 +341,12 @@ class Worker:
         """(Under self.cond.) Leases to renew: ready, running, and those whose outcome is not yet
         acknowledged — a lease is ours until then."""
         running = [self.running.lease] if self.running else []
-        return [g.lease for g in self.ready] + running + [o.lease for o, _ in self.outbox]
+        return [g.lease for g in self.ready] + running + [o.lease for o, _, _ in self.outbox]
 
     def _next_batch(self) -> list[p.Outcome]:
         """(Under self.cond.) The oldest outcomes that fit one result message: MAX_BATCH, SEND_BUDGET bytes."""
         batch, size = [], 0
-        for outcome, n in self.outbox[: p.MAX_BATCH]:
+        for outcome, n, _ in self.outbox[: p.MAX_BATCH]:
             if batch and size + n > SEND_BUDGET:
                 break
             batch.append(outcome)
@@ -372,12 +372,18 @@ class Worker:
             want = min(want, self.max_jobs - self.stats.jobs - in_hand)
         return want
 
+    def _oldest_added(self) -> float:
+        """(Under self.cond, the outbox not empty.) When the oldest outcome not yet sent and
+        acknowledged was added: what is left after a message is acknowledged has waited only since
+        it was added, not since the outcomes of that message were."""
+        return self.outbox[0][2]
+
     def _send_due(self, now: float) -> bool:
         """(Under self.cond.) Time to send outcomes: half a batch is waiting, or the oldest has
         waited half of ``batch_seconds``, or there is nothing left to run; not before a backoff ends."""
         if not self.outbox or now < self._next_send:
             return False
-        return (2 * len(self.outbox) >= self._batch() or now - self._outbox_since >= self.batch_seconds / 2
+        return (2 * len(self.outbox) >= self._batch() or now - self._oldest_added() >= self.batch_seconds / 2
                 or not self.ready or self.stopping.is_set() or self.done.is_set())
 
     def _query(self, key: str, request: p.Message, reply_type: type[p.Message]) -> Any:
