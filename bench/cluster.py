@@ -4,7 +4,7 @@ K simulated workers (one Zenoh session each, with its liveliness token and its l
 to a client process) each stand for one core running jobs of ``--job-ms`` milliseconds, by a
 real worker's policy with the compute replaced by the clock: it holds about
 ``--batch-seconds`` of jobs, asks for more when less than half of that is in hand, finishes
-them one after another at the job's pace, and reports them when half a batch waits, when the
+them one after another at the job's pace, and reports them when a batch waits, when the
 oldest has waited half of ``--batch-seconds``, or when it has nothing left to run.  Its
 results are real results of the grid's jobs, computed once (eight, each fitting every job of
 a grid varying the rewards alone): the coordinator checks and stores each one as it would a
@@ -67,7 +67,7 @@ class Simulated:
         return 2 * len(self.ready) < self.batch and now >= self.next_ask
 
     def send_due(self, now: float) -> bool:
-        return bool(self.outbox) and (2 * len(self.outbox) >= self.batch or not self.ready
+        return bool(self.outbox) and (len(self.outbox) >= self.batch or not self.ready
                                       or now - self.outbox[0][0] >= self.batch_seconds / 2)
 
 

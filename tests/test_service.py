@@ -378,21 +378,23 @@ def test_a_worker_told_a_longer_batch_leases_and_reports_in_fewer_messages(clust
     assert messages["0.1"][0] >= 2 * messages["2"][0] and messages["0.1"][1] >= 2 * messages["2"][1], messages
 
 
-def test_a_worker_of_short_jobs_sends_full_result_messages_all_along(cluster):
-    """Outcomes are sent half a batch at a time, or once the oldest waiting has waited half of
-    ``--batch-seconds``: the outcomes left after a message is acknowledged have waited since they
-    were added, not since that message's were — else a worker whose outbox is never empty sends a
-    message for every job after the first half batch_seconds."""
+def test_workers_of_short_jobs_send_full_result_messages_all_along(cluster):
+    """A worker sends its outcomes a batch at a time (``MAX_BATCH`` for jobs this short), or once
+    the oldest waiting has waited half of ``--batch-seconds``, or once it has nothing left to run
+    and no lease on its way.  So neither of two faults comes back: the outcomes left after a
+    message was acknowledged counted as waiting since that message's first (a worker whose outbox
+    never empties then sent a message a job), and a worker that ran out of jobs while its next
+    lease was on its way sent what it had, message after small message, ahead of that very lease."""
     cluster.start_coordinator()
-    cluster.start_worker("--batch-seconds", "0.2")
-    values = [round(0.02 * k, 2) for k in range(40)]
-    sweep_id = cluster.submit(tiny_grid(grid={"rewards.r1": values, "rewards.r3": values},  # 1 600 jobs
+    for _ in range(2):
+        cluster.start_worker("--batch-seconds", "0.4")
+    values = [round(0.02 * k, 2) for k in range(60)]
+    sweep_id = cluster.submit(tiny_grid(grid={"rewards.r1": values, "rewards.r3": values},  # 3 600 jobs
                                         training={"q_steps": 100, "w_steps": 100, "test_steps": 100}))
     cluster.wait_done(sweep_id)
-    per_message = collections.Counter(row["stored"] for row in stored(cluster.db, sweep_id))
-    small = sorted(n for n in per_message.values() if n < 16)
-    # A few small messages are due: while the first jobs are timed (a batch of one), and at the end.
-    assert len(per_message) < 60 and len(small) <= 8, sorted(per_message.values())
+    sizes = sorted(collections.Counter(row["stored"] for row in stored(cluster.db, sweep_id)).values())
+    # (the first job is timed alone, and the last leases shrink to a fair share of what is left)
+    assert len(sizes) <= 3600 // p.MAX_BATCH + 4 and sum(n < p.MAX_BATCH // 2 for n in sizes) <= 2, sizes
 
 
 def test_two_coordinators_on_one_router_network_keep_apart_by_namespace(tmp_path):

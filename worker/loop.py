@@ -156,6 +156,7 @@ class Worker:
         self.outbox: list[tuple[p.Outcome, int, float]] = []
         self._idle_since = clock()
         self._next_poll = 0.0
+        self._asking = False  # a lease request is on its way
         self._next_send = 0.0
         self._next_renew = clock() + self.lease_seconds / RENEWALS_PER_LEASE
         self._give_up_at = float("inf")  # set when the main thread stops (GIVE_UP_SECONDS)
@@ -379,12 +380,19 @@ class Worker:
         return self.outbox[0][2]
 
     def _send_due(self, now: float) -> bool:
-        """(Under self.cond.) Time to send outcomes: half a batch is waiting, or the oldest has
-        waited half of ``batch_seconds``, or there is nothing left to run; not before a backoff ends."""
+        """(Under self.cond.) Time to send outcomes: a batch is waiting, or the oldest has waited
+        half of ``batch_seconds``, or there is nothing left to run and no lease on its way; not
+        before a backoff ends.
+
+        A worker that ran out of jobs while its next lease is on its way keeps its outcomes for the
+        reply: sent meanwhile, a message after each job, they would each cost the coordinator a
+        commit ahead of the very lease the worker waits for (a coordinator storing a message of 256
+        results takes longer than the half batch a worker holds when it asks runs for short jobs)."""
         if not self.outbox or now < self._next_send:
             return False
-        return (2 * len(self.outbox) >= self._batch() or now - self._oldest_added() >= self.batch_seconds / 2
-                or not self.ready or self.stopping.is_set() or self.done.is_set())
+        return (len(self.outbox) >= self._batch() or now - self._oldest_added() >= self.batch_seconds / 2
+                or (not self.ready and not self._asking and not self._need_jobs(now))
+                or self.stopping.is_set() or self.done.is_set())
 
     def _query(self, key: str, request: p.Message, reply_type: type[p.Message]) -> Any:
         """One request to the coordinator: its decoded reply; None if none came (coordinator away),
@@ -415,18 +423,28 @@ class Worker:
     def _lease(self) -> None:
         with self.cond:
             want = self._room()
-        reply = self._query(p.KEY_LEASE, p.LeaseRequest(self.id, want), p.LeaseReply)
-        with self.cond:
-            if reply is None or reply is REFUSED:
-                self._next_poll = self.clock() + POLL_SECONDS
-                return
-            self.lease_seconds = reply.lease_seconds
-            # The first renewal was planned from the default lease: renew in time for this one.
-            self._next_renew = min(self._next_renew, self.clock() + self.lease_seconds / RENEWALS_PER_LEASE)
-            self.ready.extend(reply.grants)
-            if not reply.grants:
-                self._next_poll = self.clock() + reply.retry_after
-            self.cond.notify()
+            self._asking = True
+        reply = None
+        try:
+            reply = self._query(p.KEY_LEASE, p.LeaseRequest(self.id, want), p.LeaseReply)
+        finally:
+            with self.cond:
+                self._asking = False
+                self._take_grants(reply)
+                self.to_send.notify()  # outcomes held for this reply may be due now
+
+    def _take_grants(self, reply: Any) -> None:
+        """(Under self.cond.) A lease reply taken in: its jobs ready to run, or the next time to ask."""
+        if reply is None or reply is REFUSED:
+            self._next_poll = self.clock() + POLL_SECONDS
+            return
+        self.lease_seconds = reply.lease_seconds
+        # The first renewal was planned from the default lease: renew in time for this one.
+        self._next_renew = min(self._next_renew, self.clock() + self.lease_seconds / RENEWALS_PER_LEASE)
+        self.ready.extend(reply.grants)
+        if not reply.grants:
+            self._next_poll = self.clock() + reply.retry_after
+        self.cond.notify()
 
     def _send(self, batch: list[p.Outcome]) -> None:
         reply = self._query(p.KEY_RESULT, p.ResultRequest(self.id, tuple(batch)), p.ResultReply)
