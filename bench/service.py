@@ -213,7 +213,7 @@ def _check_cost(config: dict, batch: int) -> float:
 def coordinator_in_process(config: dict, **kw: Any) -> Iterator[Any]:
     """A :class:`coordinator.service.Coordinator` (``kw``: its options) on a fresh store in a temporary
     directory, ``config`` submitted, its handlers called in this process (no Zenoh between, only a
-    session to publish its wake-ups on); its store closed at the end."""
+    session to publish its wake-ups and ended sweeps on); its store closed at the end."""
     import zenoh
 
     from coordinator.service import Coordinator
@@ -225,6 +225,7 @@ def coordinator_in_process(config: dict, **kw: Any) -> Iterator[Any]:
         coordinator = Coordinator(f"{tmp}/sweeps.db", options, **kw)
         coordinator.store = Store(coordinator.db_path, create=True)
         coordinator.wake_publisher = session.declare_publisher(p.KEY_WAKE)
+        coordinator.session = session  # for its sweeps' ended puts
         ok, _ = coordinator.handle(p.KEY_SUBMIT, p.SubmitRequest(yaml.safe_dump(config)).encode())
         assert ok
         try:

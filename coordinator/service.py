@@ -98,6 +98,7 @@ class Coordinator:
         self.lock: CoordinatorLock | None = None
         self._grace_until: float | None = None  # until then, leases of workers not seen yet are kept
         self._deadlines_from = -math.inf  # no lease held ends before this: see tick
+        self._running: set[int] = set()  # the sweeps running at the last advance: see _announce_ended
         self.stopping = threading.Event()
         self.ready = threading.Event()
         self.store: Store | None = None
@@ -296,7 +297,8 @@ class Coordinator:
 
         A sweep whose config or driver raises is failed with the error; the others carry on.
         """
-        for sweep in self.store.running_sweeps():
+        running = self.store.running_sweeps()
+        for sweep in running:
             try:
                 config = self._config(sweep)
                 now = self.clock()
@@ -313,6 +315,19 @@ class Coordinator:
                 log.error("sweep %d (%s) failed: %s", sweep["id"], sweep["name"], error)
                 cancelled = self.store.fail_sweep(sweep["id"], error, self.clock())
                 log.error("sweep %d: %d queued job(s) cancelled; the other sweeps carry on", sweep["id"], cancelled)
+        self._announce_ended(running)
+
+    def _announce_ended(self, running: list[Any]) -> None:
+        """Put on each sweep's ended key once it is seen no longer running (finished, failed, or
+        cancelled since the last advance), so that whoever follows it asks its status at once
+        rather than at its next poll.  A hint, dropped if the link is congested (a user's session
+        that reads nothing must not hold up the coordinator): the follower polls regardless."""
+        if not running and not self._running:
+            return
+        was = self._running | {sweep["id"] for sweep in running}
+        self._running = set(self.store.running_sweep_ids())
+        for sweep_id in sorted(was - self._running):
+            self.session.put(p.ended_key(sweep_id), p.WAKE, congestion_control=zenoh.CongestionControl.DROP)
 
     def _config(self, sweep: Any) -> SweepConfig:
         """A running sweep's parsed config, parsed once (a config that no longer validates raises)."""

@@ -612,6 +612,9 @@ class Store:
         return self.db.execute("SELECT id, name, kind, state, total, materialized, created, code_version"
                                " FROM sweeps WHERE state = ? ORDER BY id", (SweepState.RUNNING,)).fetchall()
 
+    def running_sweep_ids(self) -> list[int]:
+        return [row[0] for row in self.db.execute("SELECT id FROM sweeps WHERE state = ?", (SweepState.RUNNING,))]
+
     def counts(self, sweep_id: int) -> dict[str, int]:
         """Jobs of a sweep by state, every state present."""
         counts = dict.fromkeys((s.value for s in JobState), 0)

@@ -2,8 +2,12 @@
 often the sweep is asked for its status."""
 
 import io
+import threading
 import time
 
+from tests.service_helpers import tiny_grid
+from wsweep import sweeps
+from wsweep.cluster import wait_for
 from wsweep.progress import Progress
 from wsweep.sweeps import POLL, SOONEST, next_poll
 
@@ -38,3 +42,24 @@ def test_the_progress_line_knows_the_seconds_left_at_the_rate_since_the_first_jo
     progress.update(sweep(10, kind="optuna"), 2)
     assert progress.seconds_left is None  # a search's total is at most: no end foreseen
     assert "ETA -" in stream.getvalue().splitlines()[-1]
+
+
+def test_a_followed_sweep_is_seen_ended_when_the_coordinator_announces_it_not_at_the_next_poll(
+        cluster, monkeypatch):
+    """The coordinator puts on a sweep's ended key once it leaves running; whoever follows it asks
+    its status then: with polls a minute apart, its end is still seen at once."""
+    monkeypatch.setattr(sweeps, "POLL", 60.0)
+    monkeypatch.setattr(sweeps, "SOONEST", 60.0)
+    cluster.start_coordinator()
+    sweep_id = cluster.submit(tiny_grid())  # no worker yet: the first poll sees it running
+    followed: list[dict] = []
+    follower = threading.Thread(target=lambda: followed.append(sweeps.wait(cluster.service, sweep_id, Progress(
+        io.StringIO()))), daemon=True)
+    follower.start()
+    wait_for(lambda: cluster.service.status(sweep_id)["sweeps"][0]["state"] == "running", 10, what="the sweep")
+    time.sleep(0.3)  # the follower's first poll is made: it waits for the next, a minute away
+    assert not followed
+    cluster.start_worker()
+    cluster.wait_done(sweep_id, 60)
+    follower.join(10)
+    assert followed and followed[0]["state"] == "done"

@@ -105,7 +105,8 @@ def test_no_credentials_no_connection(secure):
 def test_each_role_does_only_its_part(secure):
     """Every attack, by every role; the table of what got through holds only the allowed rows."""
     got_through: dict[str, bool] = {}
-    worker, other_worker, flooder, user = (secure.open_as(r) for r in ("worker", "worker", "worker", "user"))
+    worker, other_worker, flooder, user, other_user = (
+        secure.open_as(r) for r in ("worker", "worker", "worker", "user", "user"))
     try:
         sweep = secure.submit(tiny_grid(grid={"rewards.r1": [0.3]}))
         token = worker.liveliness().declare_token(p.worker_key("honest"))
@@ -131,7 +132,10 @@ def test_each_role_does_only_its_part(secure):
         hijacked: list[str] = []
         sniffed: list[str] = []
         woken: list[str] = []
+        ends: dict[str, list[str]] = {"user": [], "worker": []}  # what each heard of the sweep's end
         attackers = [
+            user.declare_subscriber(p.ended_key(sweep), lambda s: ends["user"].append(s.payload.to_bytes().decode())),
+            worker.declare_subscriber(p.ended_key(sweep), lambda s: ends["worker"].append("heard")),
             other_worker.declare_queryable(p.KEY_RESULT, lambda q: hijacked.append(str(q.key_expr)), complete=True),
             other_worker.declare_queryable(p.KEY_RENEW, lambda q: hijacked.append(str(q.key_expr)), complete=True),
             other_worker.declare_subscriber("wsweep/**", lambda s: sniffed.append(str(s.key_expr))),
@@ -142,13 +146,19 @@ def test_each_role_does_only_its_part(secure):
         for _ in range(20):  # from a session of its own: a session hears its own puts
             flooder.put(p.KEY_WAKE, b"flood")
         user.put(p.KEY_WAKE, b"flood")
+        flooder.put(p.ended_key(sweep), b"flood")
+        other_user.put(p.ended_key(sweep), b"flood")
         renew = p.RenewReply.decode(query(worker, p.KEY_RENEW, p.RenewRequest("honest", (grant.lease,))).ok)
         assert renew.lost == ()
         result = codec.to_wire(run_job(Job.from_dict(grant.job)))
         acks = p.ResultReply.decode(query(worker, p.KEY_RESULT, p.ResultRequest(
             "honest", (p.Outcome(grant.lease, grant.job_id, result=result),))).ok).acks
         assert acks == (p.AckItem(grant.job_id, p.Ack.STORED),)
+        wait_for(lambda: ends["user"], 10, what="the sweep's end announced")  # its one job is done
         time.sleep(0.5)
+        got_through["user: hear its sweep end"] = ends["user"] == [p.WAKE.decode()]
+        got_through["worker: hear a sweep end"] = bool(ends["worker"])
+        got_through["worker/user: put a sweep's end"] = "flood" in ends["user"]
         got_through["worker: hijack result/renew queries"] = bool(hijacked)
         got_through["worker: sniff wsweep/** or tokens"] = bool(sniffed)
         got_through["worker/user: put wake-ups"] = "flood" in woken
@@ -161,13 +171,15 @@ def test_each_role_does_only_its_part(secure):
             "worker: lease": True, "worker: submit": False, "worker: status": False, "worker: manage": False,
             "worker: hijack result/renew queries": False, "worker: sniff wsweep/** or tokens": False,
             "worker/user: put wake-ups": False, "user: declare a worker token": False,
+            "user: hear its sweep end": True, "worker: hear a sweep end": False,
+            "worker/user: put a sweep's end": False,
         }, json.dumps(got_through, indent=1)
         assert secure.sweep_status(sweep)["counts"]["done"] == 1
         # Denied at the router, nothing reached the coordinator: the one refusal counted is the user's
         # request about a sweep that does not exist.
         assert secure.service.status(None)["counters"] == {"rejected_messages": 1}
     finally:
-        for session in (worker, other_worker, flooder, user):
+        for session in (worker, other_worker, flooder, user, other_user):
             session.close()
 
 

@@ -12,14 +12,15 @@ coordinator   everything under ``wsweep/**`` (its own session: Zenoh does not
               check a router's local session; no other identity may serve)
 worker        query lease, renew, result, release; hold a liveliness token
               under ``wsweep/workers/*``; subscribe to ``wsweep/wake``
-user          query submit, status, results, job, manage (cancel, pause, resume, retry, delete), extend
+user          query submit, status, results, job, manage (cancel, pause, resume, retry, delete), extend;
+              subscribe to ``wsweep/ended/*``
 ============  ==============================================================
 
 Everything else is denied (``default_permission: deny``), so nobody but the
 coordinator can declare a queryable (no query hijack), publish, sniff with a
 wildcard subscription, or see other workers' tokens; a client without valid
 credentials cannot connect at all.  A denied query ends at once with no reply.
-Denial needs egress rules too: replies and the wake puts leave the router.
+Denial needs egress rules too: replies and the wake and ended puts leave the router.
 
 A coordinator given a namespace (``--namespace lab-a``) keys its rules under it
 (``lab-a/wsweep/lease``: Zenoh checks the keys as they travel, prefixed), and its
@@ -62,12 +63,15 @@ def access_control(namespace: str | None = None) -> dict[str, Any]:
             rule("worker_wake_put", "egress", "put", (p.KEY_WAKE,)),
             rule("user_query", "ingress", "query", USER_QUERIES),
             rule("user_reply", "egress", "reply", USER_QUERIES),
+            rule("user_ended", "ingress", "declare_subscriber", (f"{p.KEY_ENDED}/*",)),
+            rule("user_ended_put", "egress", "put", (f"{p.KEY_ENDED}/*",)),
         ],
         "subjects": [{"id": "worker", "usernames": ["worker"]}, {"id": "user", "usernames": ["user"]}],
         "policies": [
             {"id": "worker_policy", "subjects": ["worker"],
              "rules": ["worker_query", "worker_reply", "worker_token", "worker_wake", "worker_wake_put"]},
-            {"id": "user_policy", "subjects": ["user"], "rules": ["user_query", "user_reply"]},
+            {"id": "user_policy", "subjects": ["user"],
+             "rules": ["user_query", "user_reply", "user_ended", "user_ended_put"]},
         ],
     }
 

@@ -15,7 +15,9 @@ wsweep/lease           query       worker -> coordinator    LeaseRequest -> Leas
 wsweep/renew           query       worker -> coordinator    RenewRequest -> RenewReply
 wsweep/result          query       worker -> coordinator    ResultRequest -> ResultReply
 wsweep/release         query       worker -> coordinator    ReleaseRequest -> ReleaseReply
-wsweep/wake            put         coordinator -> workers   {} : new jobs are queued; idle workers ask now
+wsweep/wake            put         coordinator -> workers   {"v": 1} : new jobs are queued; idle workers ask now
+wsweep/ended/<id>      put         coordinator -> users     {"v": 1} : sweep <id> left running; who follows it
+                                                            asks its status now (a hint, dropped if congested)
 wsweep/submit          query       user -> coordinator      SubmitRequest -> SubmitReply
 wsweep/status          query       user -> coordinator      StatusRequest -> a status document
 wsweep/results         query       user -> coordinator      ResultsRequest -> a results document
@@ -50,6 +52,7 @@ KEY_RENEW = f"{PREFIX}/renew"
 KEY_RESULT = f"{PREFIX}/result"
 KEY_RELEASE = f"{PREFIX}/release"
 KEY_WAKE = f"{PREFIX}/wake"
+KEY_ENDED = f"{PREFIX}/ended"
 KEY_SUBMIT = f"{PREFIX}/submit"
 KEY_STATUS = f"{PREFIX}/status"
 KEY_RESULTS = f"{PREFIX}/results"
@@ -82,6 +85,10 @@ class NotNowError(RuntimeError):
 
 def worker_key(worker: str) -> str:
     return f"{KEY_WORKERS}/{worker}"
+
+
+def ended_key(sweep_id: int) -> str:
+    return f"{KEY_ENDED}/{sweep_id}"
 
 
 # -- encoding -------------------------------------------------------------------------
@@ -685,7 +692,7 @@ REQUESTS: dict[str, type[Message]] = {
     KEY_EXTEND: ExtendRequest,
 }
 
-#: The payload of a wake put.
+#: The payload of a wake put, and of a sweep's ended put.
 WAKE = encode({})
 
 

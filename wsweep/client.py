@@ -8,6 +8,9 @@ same functions (:mod:`coordinator.documents`), so ``results --connect`` and
 
 from __future__ import annotations
 
+import contextlib
+import threading
+from collections.abc import Iterator
 from typing import Any
 
 import zenoh
@@ -68,6 +71,17 @@ class RemoteService:
     def manage(self, action: str, sweep: int | str) -> dict[str, Any]:
         """Cancel, pause, resume or retry a sweep; the reply says its state now."""
         return self.request(p.KEY_MANAGE, p.ManageRequest(action, sweep))
+
+    @contextlib.contextmanager
+    def ended(self, sweep_id: int) -> Iterator[threading.Event]:
+        """An event set when the coordinator announces that sweep ``sweep_id`` left running: a hint
+        to ask its status now (anything put on its key sets it; what the status says decides)."""
+        event = threading.Event()
+        subscriber = self.session.declare_subscriber(p.ended_key(sweep_id), lambda _sample: event.set())
+        try:
+            yield event
+        finally:
+            subscriber.undeclare()
 
 
 class LocalService:

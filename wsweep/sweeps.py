@@ -39,7 +39,8 @@ def submit(service: RemoteService, path: str, text: str, overrides: list[str]) -
 
 
 #: How often a sweep followed to its end is asked for its status: every POLL seconds, and more
-#: often as its end nears, down to every SOONEST seconds (:func:`next_poll`).
+#: often as its end nears, down to every SOONEST seconds (:func:`next_poll`) — and at once when
+#: the coordinator announces its end.
 POLL = 1.0
 SOONEST = 0.05
 
@@ -51,16 +52,22 @@ def wait(service: RemoteService, sweep_id: int, progress: Progress | None = None
     ``check`` is called at every poll and may raise to stop waiting.
     """
     progress = progress or Progress()
-    while True:
-        if check is not None:
-            check()
-        status = service.status(sweep_id)
-        sweep = status["sweeps"][0]
-        progress.update(sweep, len(status["workers"]))
-        if sweep["state"] != SweepState.RUNNING:
-            progress.close()
-            return sweep
-        time.sleep(next_poll(progress.seconds_left))
+    early = False  # a poll was made early, on an announcement
+    with service.ended(sweep_id) as ended:
+        while True:
+            if check is not None:
+                check()
+            status = service.status(sweep_id)
+            sweep = status["sweeps"][0]
+            progress.update(sweep, len(status["workers"]))
+            if sweep["state"] != SweepState.RUNNING:
+                progress.close()
+                return sweep
+            if ended.wait(next_poll(progress.seconds_left)):
+                ended.clear()
+                if early:  # the sweep ran on after an announcement: the next ones wait SOONEST, so a
+                    time.sleep(SOONEST)  # peer putting on its key again and again gains no faster polls
+                early = True
 
 
 def next_poll(seconds_left: float | None) -> float:
