@@ -386,8 +386,9 @@ class Worker:
 
         A worker that ran out of jobs while its next lease is on its way keeps its outcomes for the
         reply: sent meanwhile, a message after each job, they would each cost the coordinator a
-        commit ahead of the very lease the worker waits for (a coordinator storing a message of 256
-        results takes longer than the half batch a worker holds when it asks runs for short jobs)."""
+        commit ahead of the very lease the worker waits for (for short jobs, the coordinator takes
+        longer to store a message of 256 results than the half batch a worker holds when it asks
+        takes to run)."""
         if not self.outbox or now < self._next_send:
             return False
         return (len(self.outbox) >= self._batch() or now - self._oldest_added() >= self.batch_seconds / 2
