@@ -387,14 +387,14 @@ def test_workers_of_short_jobs_send_full_result_messages_all_along(cluster):
     lease was on its way sent what it had, message after small message, ahead of that very lease."""
     cluster.start_coordinator()
     for _ in range(2):
-        cluster.start_worker("--batch-seconds", "0.4")
-    values = [round(0.02 * k, 2) for k in range(60)]
-    sweep_id = cluster.submit(tiny_grid(grid={"rewards.r1": values, "rewards.r3": values},  # 3 600 jobs
-                                        training={"q_steps": 100, "w_steps": 100, "test_steps": 100}))
+        cluster.start_worker()  # --batch-seconds 1: a batch (256 of these jobs) long before 0.5 s
+    values = [round(0.01 * k, 2) for k in range(60)]
+    sweep_id = cluster.submit(tiny_grid(grid={"rewards.r1": values, "rewards.r3": values + [1 + v for v in values]},
+                                        training={"q_steps": 100, "w_steps": 100, "test_steps": 100}))  # 7 200 jobs
     cluster.wait_done(sweep_id)
     sizes = sorted(collections.Counter(row["stored"] for row in stored(cluster.db, sweep_id)).values())
     # (the first job is timed alone, and the last leases shrink to a fair share of what is left)
-    assert len(sizes) <= 3600 // p.MAX_BATCH + 4 and sum(n < p.MAX_BATCH // 2 for n in sizes) <= 2, sizes
+    assert len(sizes) <= 7200 // p.MAX_BATCH + 4 and sum(n < p.MAX_BATCH // 2 for n in sizes) <= 2, sizes
 
 
 def test_two_coordinators_on_one_router_network_keep_apart_by_namespace(tmp_path):
