@@ -3,7 +3,8 @@
 K simulated workers (one Zenoh session each, with its liveliness token and its leases, many
 to a client process) each stand for one core running jobs of ``--job-ms`` milliseconds, by a
 real worker's policy with the compute replaced by the clock: it holds about
-``--batch-seconds`` of jobs, asks for more when less than half of that is in hand, finishes
+``--batch-seconds`` of jobs (at most 2 x MAX_BATCH), asks for more (at most MAX_BATCH) when
+less than half of that is in hand, finishes
 them one after another at the job's pace, and reports them when a batch waits, when the
 oldest has waited half of ``--batch-seconds``, or when it has nothing left to run.  Its
 results are real results of the grid's jobs, computed once (eight, each fitting every job of
@@ -47,7 +48,8 @@ class Simulated:
 
     def __init__(self, name: str, job_seconds: float, batch_seconds: float):
         self.name, self.job_seconds, self.batch_seconds = name, job_seconds, batch_seconds
-        self.batch = max(1, min(p.MAX_BATCH, int(batch_seconds / job_seconds)))
+        self.hold = max(1, min(2 * p.MAX_BATCH, int(batch_seconds / job_seconds)))
+        self.batch = min(p.MAX_BATCH, self.hold)
         self.ready: list[p.Grant] = []  # leased, not yet finished (the first one running)
         self.finishes: float | None = None  # when the running job finishes
         self.outbox: list[tuple[float, p.Grant]] = []  # finished: (when, grant)
@@ -64,7 +66,7 @@ class Simulated:
         self.ready += grants
 
     def need_jobs(self, now: float) -> bool:
-        return 2 * len(self.ready) < self.batch and now >= self.next_ask
+        return 2 * len(self.ready) < self.hold and now >= self.next_ask
 
     def send_due(self, now: float) -> bool:
         return bool(self.outbox) and (len(self.outbox) >= self.batch or not self.ready
@@ -90,7 +92,8 @@ def _work(sessions: list, workers: list[Simulated], results: list[dict],
             worker.advance(now)
             if worker.need_jobs(now):
                 started = time.perf_counter()
-                answer = p.ask(session, p.KEY_LEASE, p.LeaseRequest(worker.name, worker.batch - len(worker.ready))
+                want = min(p.MAX_BATCH, worker.hold - len(worker.ready))
+                answer = p.ask(session, p.KEY_LEASE, p.LeaseRequest(worker.name, want)
                                .encode(), 10)
                 trips.append(time.perf_counter() - started)
                 if answer is not None and answer.ok is not None:

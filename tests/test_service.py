@@ -378,13 +378,14 @@ def test_a_worker_told_a_longer_batch_leases_and_reports_in_fewer_messages(clust
     assert messages["0.1"][0] >= 2 * messages["2"][0] and messages["0.1"][1] >= 2 * messages["2"][1], messages
 
 
-def test_workers_of_short_jobs_send_full_result_messages_all_along(cluster):
+def test_workers_of_short_jobs_send_and_lease_full_messages_all_along(cluster):
     """A worker sends its outcomes a batch at a time (``MAX_BATCH`` for jobs this short), or once
     the oldest waiting has waited half of ``--batch-seconds``, or once it has nothing left to run
     and no lease on its way.  So neither of two faults comes back: the outcomes left after a
     message was acknowledged counted as waiting since that message's first (a worker whose outbox
     never empties then sent a message a job), and a worker that ran out of jobs while its next
-    lease was on its way sent what it had, message after small message, ahead of that very lease."""
+    lease was on its way sent what it had, message after small message, ahead of that very lease.
+    And it holds up to two batches of jobs this short, so each lease asks for a whole one."""
     cluster.start_coordinator()
     for _ in range(2):
         cluster.start_worker()  # --batch-seconds 1: a batch (256 of these jobs) long before 0.5 s
@@ -395,6 +396,10 @@ def test_workers_of_short_jobs_send_full_result_messages_all_along(cluster):
     sizes = sorted(collections.Counter(row["stored"] for row in stored(cluster.db, sweep_id)).values())
     # (the first job is timed alone, and the last leases shrink to a fair share of what is left)
     assert len(sizes) <= 7200 // p.MAX_BATCH + 4 and sum(n < p.MAX_BATCH // 2 for n in sizes) <= 2, sizes
+    with Store(cluster.db, readonly=True) as store:  # the leases of one reply share their start
+        grants = sorted(collections.Counter(a["started"] for a in store.attempts()).values())
+    # (holding one batch, a worker asked for what it lacked, a whole batch only when it had none: 2 of 60)
+    assert sum(n == p.MAX_BATCH for n in grants) >= 20, grants
 
 
 def test_two_coordinators_on_one_router_network_keep_apart_by_namespace(tmp_path):

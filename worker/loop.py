@@ -355,19 +355,27 @@ class Worker:
         return batch
 
     def _batch(self) -> int:
-        """Jobs in a batch: about ``batch_seconds`` of work (one until a job has been timed)."""
+        """Jobs in a batch: about ``batch_seconds`` of work, at most MAX_BATCH (one until a job has
+        been timed)."""
+        return min(p.MAX_BATCH, self._hold())
+
+    def _hold(self) -> int:
+        """Jobs to hold ahead of the running one: about ``batch_seconds`` of work, up to two batches
+        of MAX_BATCH — so a worker of jobs too short for MAX_BATCH of them to last ``batch_seconds``
+        asks a whole MAX_BATCH at a time, and what it holds outlasts the coordinator's storing of
+        another worker's message."""
         average = self.stats.job_seconds / self.stats.jobs if self.stats.jobs else 0.0
-        return 1 if average == 0 else max(1, min(p.MAX_BATCH, int(self.batch_seconds / average)))
+        return 1 if average == 0 else max(1, min(2 * p.MAX_BATCH, int(self.batch_seconds / average)))
 
     def _need_jobs(self, now: float) -> bool:
-        """(Under self.cond.) Time to ask for leases: less than half a batch in hand ahead of the
+        """(Under self.cond.) Time to ask for leases: less than half of what it holds ahead of the
         running job (for long jobs: none)."""
-        return (not self.stopping.is_set() and not self.done.is_set() and 2 * len(self.ready) < self._batch()
+        return (not self.stopping.is_set() and not self.done.is_set() and 2 * len(self.ready) < self._hold()
                 and now >= self._next_poll and self._room() > 0)
 
     def _room(self) -> int:
-        """How many jobs to ask for: enough for a batch in hand, within max_jobs."""
-        want = self._batch() - len(self.ready)
+        """How many jobs to ask for: enough to hold :meth:`_hold` ahead, at most MAX_BATCH, within max_jobs."""
+        want = min(p.MAX_BATCH, self._hold() - len(self.ready))
         if self.max_jobs is not None:
             in_hand = len(self.ready) + (self.running is not None)
             want = min(want, self.max_jobs - self.stats.jobs - in_hand)
