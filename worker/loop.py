@@ -13,8 +13,9 @@ Three threads share the work so that the computing never waits on the network:
   reaches ``max_jobs``, or has been idle ``idle_exit`` seconds;
 - the *sender* thread (:meth:`Worker.send_step`, repeatedly) sends outcomes
   until acknowledged;
-- the *leaser* thread (:meth:`Worker.lease_step`, repeatedly) keeps a batch of
-  leases in hand ahead of the job running, renews the leases held, and gives
+- the *leaser* thread (:meth:`Worker.lease_step`, repeatedly) keeps about
+  ``batch_seconds`` of leases in hand ahead of the job running (:meth:`Worker._hold`),
+  renews the leases held, and gives
   up on a job past its time limit.  It does not wait for a result message's
   acknowledgement to lease: while the coordinator stores a batch of results, the
   next jobs are already on their way.
