@@ -11,7 +11,7 @@ Not a benchmark of speed: a check of SPEC 5's promises under faults.  It
 3. while it runs, SIGKILLs a random worker ``--kills`` times (each is restarted
    a moment later) and the coordinator ``--coordinator-kills`` times (restarted
    on the same store after a moment).  Kill moments are drawn from ``--seed`` as
-   points of progress (results stored so far, up to three quarters of the
+   points of progress (results stored so far, up to half of the
    jobs): the coordinator is killed the instant a new result lands, while
    results stream in, and a random worker among those holding a lease, so it
    dies mid-job;
@@ -259,9 +259,10 @@ def run_chaos(config_dict: dict[str, Any], *, workers: int = 3, kills: int = 10,
     ref = ref or reference(config_dict)
     report = Report(kind=config_dict.get("kind", "grid"), jobs=ref.jobs, workers=workers,
                     lease_seconds=lease_seconds, workdir=str(workdir))
-    # Kill moments, as numbers of results stored: from the first to three quarters of the jobs, so that
-    # every planned kill happens before the sweep ends.
-    last = max(1, ref.jobs * 3 // 4)
+    # Kill moments, as numbers of results stored: from the first to half of the jobs, so that every
+    # planned kill happens before the sweep ends (workers report a batch at a time: the last results of
+    # a short sweep may all land within one poll of the store).
+    last = max(1, ref.jobs // 2)
     events = sorted([(rng.randint(1, last), "worker") for _ in range(kills)]
                     + [(rng.randint(1, last), "coordinator") for _ in range(coordinator_kills)])
     report.planned_kills, report.planned_coordinator_kills = kills, coordinator_kills
