@@ -27,9 +27,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--idle-exit", type=float, metavar="SECONDS",
                         help="each process stops after this long without work")
     parser.add_argument("--batch-seconds", type=float, default=BATCH_SECONDS, metavar="SECONDS",
-                        help="ask for about this much work at a time, and send results at least every half "
-                        f"of it (default {BATCH_SECONDS:g}; the coordinator trims each lease to a fair share "
-                        "of its queue, so the end of a sweep is not held up; on jobs of a few milliseconds "
+                        help="hold about this much work ahead, and send results a batch at a time, at least "
+                        f"every half of it (default {BATCH_SECONDS:g}; the coordinator trims each lease to a fair "
+                        "share of its queue, so the end of a sweep is not held up; on jobs of a few milliseconds "
                         "a smaller value shows results sooner)")
     add_parent(parser)
     add_zenoh_arguments(parser)
