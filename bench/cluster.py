@@ -33,6 +33,7 @@ from pathlib import Path
 import yaml
 
 from wire import protocol as p
+from worker.loop import jobs_to_hold
 from wsweep.cluster import LocalCluster, wait_for
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -48,7 +49,7 @@ class Simulated:
 
     def __init__(self, name: str, job_seconds: float, batch_seconds: float):
         self.name, self.job_seconds, self.batch_seconds = name, job_seconds, batch_seconds
-        self.hold = max(1, min(2 * p.MAX_BATCH, int(batch_seconds / job_seconds)))
+        self.hold = jobs_to_hold(batch_seconds, job_seconds)
         self.batch = min(p.MAX_BATCH, self.hold)
         self.ready: list[p.Grant] = []  # leased, not yet finished (the first one running)
         self.finishes: float | None = None  # when the running job finishes

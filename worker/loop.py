@@ -109,6 +109,14 @@ def _failed(outcome: p.Outcome, error: str) -> tuple[p.Outcome, int]:
     return failed, p.framed_size(failed.fields())
 
 
+def jobs_to_hold(batch_seconds: float, job_seconds: float) -> int:
+    """Jobs a worker holds ahead of the running one: about ``batch_seconds`` of jobs this long, up to
+    two batches of MAX_BATCH — so a worker of jobs too short for MAX_BATCH of them to last
+    ``batch_seconds`` asks a whole MAX_BATCH at a time, and what it holds outlasts the
+    coordinator's storing of another worker's message."""
+    return max(1, min(2 * p.MAX_BATCH, int(batch_seconds / job_seconds)))
+
+
 def new_worker_id() -> str:
     return f"{socket.gethostname()[:40]}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
 
@@ -361,12 +369,9 @@ class Worker:
         return min(p.MAX_BATCH, self._hold())
 
     def _hold(self) -> int:
-        """Jobs to hold ahead of the running one: about ``batch_seconds`` of work, up to two batches
-        of MAX_BATCH — so a worker of jobs too short for MAX_BATCH of them to last ``batch_seconds``
-        asks a whole MAX_BATCH at a time, and what it holds outlasts the coordinator's storing of
-        another worker's message."""
+        """Jobs to hold ahead of the running one (:func:`jobs_to_hold`; one until a job has been timed)."""
         average = self.stats.job_seconds / self.stats.jobs if self.stats.jobs else 0.0
-        return 1 if average == 0 else max(1, min(2 * p.MAX_BATCH, int(self.batch_seconds / average)))
+        return 1 if average == 0 else jobs_to_hold(self.batch_seconds, average)
 
     def _need_jobs(self, now: float) -> bool:
         """(Under self.cond.) Time to ask for leases: less than half of what it holds ahead of the
