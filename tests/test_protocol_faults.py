@@ -13,6 +13,7 @@ unchanged, and a normal sweep completes afterwards.
 from __future__ import annotations
 
 import base64
+import functools
 import json
 import math
 import zlib
@@ -47,6 +48,8 @@ AGENT_STATES = (20, 10, 10)
         # whichever parser reads it (a colon in a string: the standard library), the same numbers
         (b'{"v":1,"big":123456789012345678901234567890,"s":"a:b"}', {"big": 1.2345678901234568e29, "s": "a:b"}),
         (b'{"v":1,"n":18446744073709551615,"s":"a:b"}', {"n": 2**64 - 1, "s": "a:b"}),
+        # nested deeper than orjson writes, not than it reads
+        (b'{"v":1,"a":' + b"[" * 300 + b"]" * 300 + b"}", {"a": functools.reduce(lambda a, _: [a], range(299), [])}),
     ],
 )
 def test_a_message_reads_as_the_standard_library_reads_it(raw, read):

@@ -104,11 +104,14 @@ def decode(raw: bytes | None, what: str) -> dict[str, Any]:
     version 1.
 
     Read by orjson, three to five times faster than the standard library, which reads the rest:
-    a document orjson refuses (the standard library names the fault) and one with more colons
-    than key-value pairs read — a colon in a string, or a key given twice, which orjson reads
-    as its last value and the standard library refuses here.  (Each pair has its colon, so a
-    document with as many colons as pairs read has every key once.)  Integers past 64 bits
-    read as floats, refused where an integer is expected.
+    a document orjson refuses (the standard library names the fault) and one that may hold a key
+    twice, which orjson reads as its last value and the standard library refuses here.  A
+    document orjson writes back byte for byte has every key once (a key read once is written
+    once): every message wsweep sends, orjson's own writing, is known so at a third of the cost
+    of counting its pairs.  Of any other, the colons are counted: each pair has its colon, so a
+    document with as many colons as pairs read has every key once; one with more (a colon in a
+    string, or a key given twice) goes to the standard library.  Integers past 64 bits read as
+    floats, refused where an integer is expected.
     """
     if raw is None:
         raise ProtocolError(f"{what}: empty payload")
@@ -116,7 +119,7 @@ def decode(raw: bytes | None, what: str) -> dict[str, Any]:
         raise ProtocolError(f"{what}: payload of {len(raw)} bytes exceeds the limit of {MAX_REQUEST_BYTES}")
     try:
         message = orjson.loads(raw)
-        read = raw.count(b":") == _pairs(message)
+        read = _written_back(message, raw) or raw.count(b":") == _pairs(message)
     except orjson.JSONDecodeError:
         read = False
     if not read:
@@ -142,6 +145,14 @@ def decode_error(raw: bytes) -> tuple[str, bool]:
         return get_str(message, "error", "error", MAX_ERROR_TEXT), message.get("retry") is True
     except ProtocolError:
         return f"a malformed error reply: {raw[:200]!r}", True
+
+
+def _written_back(message: Any, raw: bytes) -> bool:
+    """Whether orjson writes a document it read as the very bytes it read."""
+    try:
+        return orjson.dumps(message) == raw
+    except orjson.JSONEncodeError:  # nested deeper than orjson writes (254 levels; it reads 1 024)
+        return False
 
 
 def _pairs(value: Any) -> int:
