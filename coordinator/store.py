@@ -148,6 +148,14 @@ MIGRATIONS: tuple[str, ...] = (
     -- (sweep_id, state) is a prefix of jobs_sweep_queue: one index fewer to keep at each change of state.
     DROP INDEX jobs_sweep;
     """,
+    """
+    -- The jobs looked for across sweeps by state are the queued (by when they are ready: this index)
+    -- and the leased (by worker: jobs_worker), each state in an index of its own, so a job that ends
+    -- leaves no index of all jobs by state: its result is stored at two index moves fewer.
+    -- (Its state, the same in each entry, lets a query of the queued read the index alone.)
+    CREATE INDEX jobs_queued ON jobs (state, not_before) WHERE state = 'queued';
+    DROP INDEX jobs_ready;
+    """,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 
@@ -159,6 +167,10 @@ EXPORT_BLOBS = {"results": "arrays"}
 
 #: The states of a job not yet ended.
 OPEN = (JobState.QUEUED, JobState.LEASED)
+#: The conditions of the partial indexes of the queued and of the leased jobs, written out: SQLite
+#: reads a partial index only for a query whose own condition says as much (a parameter does not),
+#: and with no statistics it may prefer scanning a full index (``INDEXED BY`` then).
+_QUEUED, _LEASED = f"state = '{JobState.QUEUED.value}'", f"state = '{JobState.LEASED.value}'"
 #: The state a job waits in when it goes back: paused if its sweep is paused, else queued
 #: (an SQL expression over ``jobs.sweep_id``; parameters: SweepState.PAUSED, JobState.PAUSED, JobState.QUEUED).
 _WAITING = "CASE (SELECT state FROM sweeps WHERE id = jobs.sweep_id) WHEN ? THEN ? ELSE ? END"
@@ -580,10 +592,9 @@ class Store:
 
         Whether the ``limit``-th exists is asked first (an index walk, half the cost of counting
         through a limited subquery); only a shorter queue is counted."""
-        if self.db.execute("SELECT 1 FROM jobs WHERE state = ? LIMIT 1 OFFSET ?",
-                           (JobState.QUEUED, limit - 1)).fetchone():
+        if self.db.execute(f"SELECT 1 FROM jobs WHERE {_QUEUED} LIMIT 1 OFFSET ?", (limit - 1,)).fetchone():
             return limit
-        return self.db.execute("SELECT COUNT(*) FROM jobs WHERE state = ?", (JobState.QUEUED,)).fetchone()[0]
+        return self.db.execute(f"SELECT COUNT(*) FROM jobs WHERE {_QUEUED}").fetchone()[0]
 
     def insert_jobs(self, sweep_id: int, jobs: Iterable[NewJob], max_attempts: int, now: float) -> None:
         """Inside a transaction: queue new jobs."""
@@ -688,17 +699,16 @@ class Store:
 
     def leases_held(self) -> dict[str, int]:
         """The workers holding leases now, with how many each holds."""
-        return dict(self.db.execute("SELECT worker, COUNT(*) FROM jobs WHERE state = ? GROUP BY worker",
-                                    (JobState.LEASED,)).fetchall())
+        return dict(self.db.execute(f"SELECT worker, COUNT(*) FROM jobs WHERE {_LEASED} GROUP BY worker").fetchall())
 
     def earliest_deadline(self) -> float:
         """The earliest deadline of the leases held now (infinity if none is held)."""
-        row = self.db.execute("SELECT MIN(deadline) FROM jobs WHERE state = ?", (JobState.LEASED,)).fetchone()
+        row = self.db.execute(f"SELECT MIN(deadline) FROM jobs WHERE {_LEASED}").fetchone()
         return math.inf if row[0] is None else row[0]
 
     def next_ready_time(self) -> float | None:
         """When the next queued job becomes ready (its backoff ends), if any is queued."""
-        row = self.db.execute("SELECT MIN(not_before) FROM jobs WHERE state = ?", (JobState.QUEUED,)).fetchone()
+        row = self.db.execute(f"SELECT MIN(not_before) FROM jobs WHERE {_QUEUED}").fetchone()
         return row[0]
 
     def release(self, worker: str, leases: list[str], now: float | None = None) -> int:
@@ -726,11 +736,10 @@ class Store:
         now = time.time() if now is None else now
         with self.transaction() as db:
             if worker is not None:
-                rows = db.execute("SELECT id, lease FROM jobs WHERE state = ? AND worker = ?",
-                                  (JobState.LEASED, worker)).fetchall()
+                rows = db.execute(f"SELECT id, lease FROM jobs WHERE {_LEASED} AND worker = ?", (worker,)).fetchall()
             else:
-                rows = db.execute("SELECT id, lease FROM jobs WHERE state = ? AND deadline < ?",
-                                  (JobState.LEASED, expired_before)).fetchall()
+                rows = db.execute(f"SELECT id, lease FROM jobs WHERE {_LEASED} AND deadline < ?",
+                                  (expired_before,)).fetchall()
             for row in rows:
                 self._fail_attempt(row["id"], row["lease"], AttemptState.LAPSED, reason, now)
         return [row["id"] for row in rows]
@@ -1023,9 +1032,9 @@ class Store:
         """Jobs whose current lease was renewed past ``beyond`` seconds after it started
         (their worker surely holds them); of one worker, or of any."""
         return [row[0] for row in self.db.execute(
-            "SELECT j.id FROM jobs j JOIN attempts a ON a.lease = j.lease WHERE j.state = ?"
+            f"SELECT j.id FROM jobs j INDEXED BY jobs_worker JOIN attempts a ON a.lease = j.lease WHERE j.{_LEASED}"
             " AND j.deadline > a.started + ? AND (? IS NULL OR j.worker = ?) ORDER BY j.id",
-            (JobState.LEASED, beyond, worker, worker),
+            (beyond, worker, worker),
         )]
 
     def first_lease_time(self, sweep_id: int) -> float | None:
