@@ -33,6 +33,7 @@ What the coordinator promises against faults and hostile peers:
 from __future__ import annotations
 
 import collections
+import gc
 import json
 import logging
 import math
@@ -69,6 +70,28 @@ UNSEEN_RETRY = 0.2
 #: Parsed jobs kept for checking results against (:meth:`Coordinator._job_of`): one per sweep, method and
 #: scoring of the test; past this many, the coordinator starts afresh (each costs ~50 us to parse again).
 MAX_SHAPE_JOBS = 1024
+
+
+#: Container objects (dicts, lists, ...) made, less those freed, between two young collections of
+#: Python's garbage collector in a coordinator process (Python's default: 700): see collect_garbage_rarely.
+GC_YOUNG = 20_000
+
+
+def collect_garbage_rarely() -> None:
+    """Run the garbage collector once every :data:`GC_YOUNG` container objects the process keeps, not 700.
+
+    A result message of ``MAX_BATCH`` results is some 1 300 dicts and lists once read, and as
+    many again while it is checked and stored, all freed by their reference counts once it is
+    answered: nearly all of a coordinator's garbage is of that kind, and none of it needs the
+    collector.  At Python's default each such message ran young collections; the message's
+    objects they found alive were promoted, and their numbers brought full collections, each
+    walking every object of the process: 1.2 % of a coordinator's CPU fed paper-size results
+    (``bench/cluster.py``, 8 cores of 1 ms jobs: 820 collections in 12.6 CPU seconds), and a
+    sixth of it where the sender's objects share the heap (``bench/service.py cost``).  At
+    ``GC_YOUNG`` a message is answered before a collection sees it (none in that run), and a
+    cycle (none is made on the way of a message) is still collected, thousands of messages later.
+    """
+    gc.set_threshold(GC_YOUNG, *gc.get_threshold()[1:])
 
 
 def steady_clock() -> Callable[[], float]:

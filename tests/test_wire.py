@@ -2,6 +2,7 @@
 
 import base64
 import dataclasses
+import gc
 import itertools
 import json
 import zlib
@@ -10,11 +11,12 @@ import numpy as np
 import pytest
 import zstandard
 
+from coordinator.service import collect_garbage_rarely
 from wcore import codec
 from wcore.config import job_from_config
 from wcore.train import run_job
 from wcore.validate import JobError
-from wire.protocol import Outcome, ProtocolError, ResultRequest
+from wire.protocol import MAX_BATCH, Outcome, ProtocolError, ResultRequest
 from worker.loop import SEND_BUDGET, _sized
 
 
@@ -147,6 +149,33 @@ def test_a_malformed_compact_result_is_rejected_naming_the_field(result, change,
     with pytest.raises(JobError) as err:
         codec.check_wire(wire)
     assert str(err.value).startswith(field)
+
+
+def test_a_full_result_message_is_read_and_checked_between_two_garbage_collections(result):
+    """A coordinator's process (collect_garbage_rarely) reads and checks a message of MAX_BATCH
+    results with no collection of its garbage in between; at Python's default it runs several."""
+    job = job_from_config({"training": {"q_steps": 2000, "w_steps": 2000, "test_steps": 200}, "seed": 4})
+    frame = ResultRequest("w", tuple(Outcome(f"lease{k}", k + 1, result=codec.to_wire(result))
+                                     for k in range(MAX_BATCH))).encode()
+    started = []
+
+    def collections_reading_the_message() -> int:
+        gc.collect()  # each count from nought
+        started.clear()
+        outcomes = [Outcome.parse(o, "o") for o in ResultRequest.decode(frame).outcomes]
+        assert codec.check_results([(o.result, job) for o in outcomes]) == [None] * MAX_BATCH
+        return len(started)
+
+    threshold = gc.get_threshold()
+    gc.callbacks.append(lambda phase, info: phase == "start" and started.append(info["generation"]))
+    try:
+        gc.set_threshold(700, 10, 10)  # Python's default
+        assert collections_reading_the_message() >= 2
+        collect_garbage_rarely()
+        assert collections_reading_the_message() == 0
+    finally:
+        gc.callbacks.pop()
+        gc.set_threshold(*threshold)
 
 
 def test_a_batch_check_gives_each_result_the_verdict_it_gets_alone(result):
