@@ -22,9 +22,8 @@ import time
 import uuid
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import wcore
 from coordinator.lifecycle import AttemptState, JobState, SweepState
@@ -194,16 +193,14 @@ def _lease_ids(n: int) -> list[str]:
     return [now + bits[20 * k:20 * k + 20] for k in range(n)]
 
 
-@dataclass(frozen=True)
-class Lease:
+class Lease(NamedTuple):  # (tuples: made once a job, a third of a frozen dataclass's cost)
     lease: str
     job_id: int
     sweep_id: int
     spec: str  # the Job as JSON text, sent as it is stored
 
 
-@dataclass(frozen=True)
-class NewJob:
+class NewJob(NamedTuple):
     point: int
     replicate: int
     params: str

@@ -40,7 +40,7 @@ import dataclasses
 import json
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import Any, ClassVar, Self
+from typing import Any, ClassVar, NamedTuple, Self
 
 import orjson
 import zenoh
@@ -287,8 +287,8 @@ class LeaseRequest(Message):
         return cls(get_str(m, "worker", cls.WHAT), get_int(m, "max", cls.WHAT, 1, MAX_BATCH))
 
 
-@dataclass(frozen=True)
-class Grant:
+# Grant, Outcome and AckItem, made once a job, are named tuples: a third of a frozen dataclass's cost.
+class Grant(NamedTuple):
     """One leased job.  ``job`` is the job spec: its JSON text as stored when the coordinator
     encodes a grant (spliced in, not parsed and re-encoded), the parsed mapping once decoded."""
 
@@ -378,8 +378,7 @@ class ReleaseReply(Message):
         return cls(get_int(m, "released", cls.WHAT, 0, MAX_BATCH))
 
 
-@dataclass(frozen=True)
-class Outcome:
+class Outcome(NamedTuple):
     """What became of one leased job on its worker: its result (compact form) or its error."""
 
     lease: str
@@ -510,8 +509,7 @@ class Ack(StrEnum):
     REJECTED = "rejected"  # unknown lease, a lease of another job or worker, or malformed; ignored
 
 
-@dataclass(frozen=True)
-class AckItem:
+class AckItem(NamedTuple):
     job_id: int | None
     status: Ack
     error: str | None = None
