@@ -149,9 +149,9 @@ MIGRATIONS: tuple[str, ...] = (
     """,
     """
     -- The jobs looked for across sweeps by state are the queued (by when they are ready: this index)
-    -- and the leased (by worker: jobs_worker), each state in an index of its own, so a job that ends
-    -- leaves no index of all jobs by state: its result is stored at two index moves fewer.
-    -- (Its state, the same in each entry, lets a query of the queued read the index alone.)
+    -- and the leased (by worker: jobs_worker), each state in an index of its own rather than all jobs
+    -- in one by state: a job leased or stored moves in one index fewer.  (Its state, the same in
+    -- each entry, lets a query of the queued read the index alone.)
     CREATE INDEX jobs_queued ON jobs (state, not_before) WHERE state = 'queued';
     DROP INDEX jobs_ready;
     """,
@@ -167,9 +167,12 @@ EXPORT_BLOBS = {"results": "arrays"}
 #: The states of a job not yet ended.
 OPEN = (JobState.QUEUED, JobState.LEASED)
 #: The conditions of the partial indexes of the queued and of the leased jobs, written out: SQLite
-#: reads a partial index only for a query whose own condition says as much (a parameter does not),
-#: and with no statistics it may prefer scanning a full index (``INDEXED BY`` then).
+#: reads a partial index only for a query whose own condition says as much (a parameter does not).
+#: Each query of them names its index (``INDEXED BY``): with no statistics SQLite may prefer scanning
+#: a full one, and a condition that no longer fits its index fails at once rather than scans.
 _QUEUED, _LEASED = f"state = '{JobState.QUEUED.value}'", f"state = '{JobState.LEASED.value}'"
+_QUEUED_JOBS = f"jobs INDEXED BY jobs_queued WHERE {_QUEUED}"
+_LEASED_JOBS = f"jobs INDEXED BY jobs_worker WHERE {_LEASED}"
 #: The state a job waits in when it goes back: paused if its sweep is paused, else queued
 #: (an SQL expression over ``jobs.sweep_id``; parameters: SweepState.PAUSED, JobState.PAUSED, JobState.QUEUED).
 _WAITING = "CASE (SELECT state FROM sweeps WHERE id = jobs.sweep_id) WHEN ? THEN ? ELSE ? END"
@@ -589,9 +592,9 @@ class Store:
 
         Whether the ``limit``-th exists is asked first (an index walk, half the cost of counting
         through a limited subquery); only a shorter queue is counted."""
-        if self.db.execute(f"SELECT 1 FROM jobs WHERE {_QUEUED} LIMIT 1 OFFSET ?", (limit - 1,)).fetchone():
+        if self.db.execute(f"SELECT 1 FROM {_QUEUED_JOBS} LIMIT 1 OFFSET ?", (limit - 1,)).fetchone():
             return limit
-        return self.db.execute(f"SELECT COUNT(*) FROM jobs WHERE {_QUEUED}").fetchone()[0]
+        return self.db.execute(f"SELECT COUNT(*) FROM {_QUEUED_JOBS}").fetchone()[0]
 
     def insert_jobs(self, sweep_id: int, jobs: Iterable[NewJob], max_attempts: int, now: float) -> None:
         """Inside a transaction: queue new jobs."""
@@ -696,16 +699,16 @@ class Store:
 
     def leases_held(self) -> dict[str, int]:
         """The workers holding leases now, with how many each holds."""
-        return dict(self.db.execute(f"SELECT worker, COUNT(*) FROM jobs WHERE {_LEASED} GROUP BY worker").fetchall())
+        return dict(self.db.execute(f"SELECT worker, COUNT(*) FROM {_LEASED_JOBS} GROUP BY worker").fetchall())
 
     def earliest_deadline(self) -> float:
         """The earliest deadline of the leases held now (infinity if none is held)."""
-        row = self.db.execute(f"SELECT MIN(deadline) FROM jobs WHERE {_LEASED}").fetchone()
+        row = self.db.execute(f"SELECT MIN(deadline) FROM {_LEASED_JOBS}").fetchone()
         return math.inf if row[0] is None else row[0]
 
     def next_ready_time(self) -> float | None:
         """When the next queued job becomes ready (its backoff ends), if any is queued."""
-        row = self.db.execute(f"SELECT MIN(not_before) FROM jobs WHERE {_QUEUED}").fetchone()
+        row = self.db.execute(f"SELECT MIN(not_before) FROM {_QUEUED_JOBS}").fetchone()
         return row[0]
 
     def release(self, worker: str, leases: list[str], now: float | None = None) -> int:
@@ -733,9 +736,9 @@ class Store:
         now = time.time() if now is None else now
         with self.transaction() as db:
             if worker is not None:
-                rows = db.execute(f"SELECT id, lease FROM jobs WHERE {_LEASED} AND worker = ?", (worker,)).fetchall()
+                rows = db.execute(f"SELECT id, lease FROM {_LEASED_JOBS} AND worker = ?", (worker,)).fetchall()
             else:
-                rows = db.execute(f"SELECT id, lease FROM jobs WHERE {_LEASED} AND deadline < ?",
+                rows = db.execute(f"SELECT id, lease FROM {_LEASED_JOBS} AND deadline < ?",
                                   (expired_before,)).fetchall()
             for row in rows:
                 self._fail_attempt(row["id"], row["lease"], AttemptState.LAPSED, reason, now)
