@@ -626,7 +626,9 @@ class Store:
                                " FROM sweeps WHERE state = ? ORDER BY id", (SweepState.RUNNING,)).fetchall()
 
     def running_sweep_ids(self) -> list[int]:
-        return [row[0] for row in self.db.execute("SELECT id FROM sweeps WHERE state = ?", (SweepState.RUNNING,))]
+        """The running sweeps' ids, oldest first."""
+        return [row[0] for row in self.db.execute("SELECT id FROM sweeps WHERE state = ? ORDER BY id",
+                                                  (SweepState.RUNNING,))]
 
     def counts(self, sweep_id: int) -> dict[str, int]:
         """Jobs of a sweep by state, every state present."""
@@ -662,8 +664,7 @@ class Store:
         """
         now = time.time() if now is None else now
         with self.transaction(durable=False) as db:
-            sweeps = [row[0] for row in db.execute("SELECT id FROM sweeps WHERE state = ? ORDER BY id",
-                                                   (SweepState.RUNNING,))]
+            sweeps = self.running_sweep_ids()
             if sweeps:
                 self._turn = (self._turn + 1) % len(sweeps)
                 sweeps = sweeps[self._turn:] + sweeps[:self._turn]
