@@ -16,14 +16,20 @@ K / job time the cores make, the coordinator's CPU a result and its share of one
 clients' share of the machine, and the lease round trip; a coordinator that cannot keep up
 stores fewer than the cores make, and its leases wait.
 
-    python bench/cluster.py [--cores 25,50,100,200] [--job-ms 36] [--seconds 20] [--procs 8]
+With ``--breakdown``, the coordinator runs with its loop's thread accounted by part
+(``bench/accounted_coordinator.py``) and each run prints that thread's CPU a result, part by
+part: what limits the coordinator, measured live.
+
+    python bench/cluster.py [--cores 25,50,100,200] [--job-ms 36] [--seconds 20] [--procs 8] [--breakdown]
 """
 
 from __future__ import annotations
 
 import argparse
 import itertools
+import json
 import multiprocessing
+import os
 import statistics
 import sys
 import tempfile
@@ -133,11 +139,17 @@ def computed_results(config: dict) -> list[dict]:
 
 
 def run(cores: int, procs: int, job_seconds: float, batch_seconds: float, seconds: float,
-        config: dict, results: list[dict]) -> None:
+        config: dict, results: list[dict], breakdown: bool = False) -> None:
     with tempfile.TemporaryDirectory() as tmp:
-        cluster = LocalCluster(Path(tmp) / "sweeps.db", log_dir=tmp, verbosity=("-q",))
+        account = Path(tmp) / "account.json"
+        cluster = LocalCluster(Path(tmp) / "sweeps.db", log_dir=tmp, verbosity=("-q",),
+                               cwd=Path(__file__).parent if breakdown else None)
         try:
-            cluster.start_coordinator()
+            if breakdown:
+                os.environ["WSWEEP_ACCOUNT"] = str(account)  # read by the coordinator, started next
+                cluster.start_coordinator(module="accounted_coordinator")
+            else:
+                cluster.start_coordinator()
             pid = cluster.coordinator.pid
             ctx = multiprocessing.get_context("spawn")
             out, stop = ctx.Queue(), ctx.Event()
@@ -150,9 +162,11 @@ def run(cores: int, procs: int, job_seconds: float, batch_seconds: float, second
             wait_for(lambda: len(cluster.service.status(None)["workers"]) == cores, 60, 0.5, "every session's token")
             cluster.submit(config)
             time.sleep(WARM_UP)
+            before = json.loads(account.read_text()) if breakdown else None
             cpu, clients_cpu, t0 = cpu_seconds(pid), sum(cpu_seconds(proc.pid) for proc in group), time.time()
             time.sleep(max(1.0, seconds - WARM_UP))
             cpu = cpu_seconds(pid) - cpu
+            after = json.loads(account.read_text()) if breakdown else None
             clients_cpu = sum(cpu_seconds(proc.pid) for proc in group) - clients_cpu
             t1 = time.time()
             stop.set()
@@ -170,8 +184,29 @@ def run(cores: int, procs: int, job_seconds: float, batch_seconds: float, second
                   f" coordinator {1e6 * cpu / max(1, stored):.0f} us a result, {100 * cpu / span:.0f} % of a core; "
                   f"clients {100 * clients_cpu / span:.0f} % of a core; lease round trip p50 "
                   f"{1000 * statistics.median(trips):.1f} ms, p99 {1000 * trips[int(0.99 * (len(trips) - 1))]:.1f} ms")
+            if breakdown:
+                print_breakdown(before, after)
         finally:
             cluster.close()
+
+
+def print_breakdown(before: dict, after: dict) -> None:
+    """The coordinator loop's thread between two accounts (:mod:`accounted_coordinator`), a result it
+    stored at a time: in all, then part by part (each part's own time, the largest first; parts
+    under 0.5 us a result together), the rest being what no part covers."""
+    per = 1e6 / max(1, after["stored"] - before["stored"])
+    thread = (after["thread"] - before["thread"]) * per
+    own = {name: (seconds - before["own"].get(name, 0.0)) * per for name, seconds in after["own"].items()}
+    calls = {name: n - before["calls"].get(name, 0) for name, n in after["calls"].items()}
+    print(f"  the coordinator's loop: {thread:.0f} us a result; by part, its own time (us a result, calls):")
+    small = 0.0
+    for name, us in sorted(own.items(), key=lambda item: -item[1]):
+        if us >= 0.5:
+            print(f"    {us:6.1f}  {name} ({calls[name]})")
+        else:
+            small += us
+    print(f"    {small:6.1f}  parts under 0.5 us each")
+    print(f"    {thread - sum(own.values()):6.1f}  the rest (the loop, Zenoh's calls)")
 
 
 def main() -> None:
@@ -180,6 +215,8 @@ def main() -> None:
     parser.add_argument("--job-ms", type=float, default=36.0, help="a job's time on one core (the paper's: 36)")
     parser.add_argument("--batch-seconds", type=float, default=1.0, help="as wsweep worker --batch-seconds")
     parser.add_argument("--seconds", type=float, default=20.0, help="each run's length, warm-up included")
+    parser.add_argument("--breakdown", action="store_true",
+                        help="also account the coordinator's loop by part (bench/accounted_coordinator.py)")
     parser.add_argument("--procs", type=int, default=8, help="client processes the simulated workers share")
     args = parser.parse_args()
     print("machine:", machine())
@@ -189,7 +226,7 @@ def main() -> None:
     config = paper_grid(side)
     results = computed_results(config)
     for k in cores:
-        run(k, args.procs, job_seconds, args.batch_seconds, args.seconds, config, results)
+        run(k, args.procs, job_seconds, args.batch_seconds, args.seconds, config, results, args.breakdown)
 
 
 if __name__ == "__main__":

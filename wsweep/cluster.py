@@ -130,12 +130,13 @@ class LocalCluster:
             return subprocess.Popen([sys.executable, "-m", module, *args], stdout=out, stderr=subprocess.STDOUT,
                                     cwd=self.cwd, start_new_session=True)
 
-    def start_coordinator(self, *extra: str, wait: bool = True) -> subprocess.Popen:
-        """Start (or restart) the coordinator; with ``wait``, until it answers."""
+    def start_coordinator(self, *extra: str, wait: bool = True, module: str = "wsweep") -> subprocess.Popen:
+        """Start (or restart) the coordinator (``python -m module coordinator ...``: a benchmark's may
+        be wsweep's own wrapped); with ``wait``, until it answers."""
         self.coordinator = self.spawn(
             ["coordinator", "--listen", self.endpoint, "--no-multicast-scouting", *self._named, "--db", self.db,
              "--lease-seconds", str(self.lease_seconds), "--parent", str(os.getpid()), *self.verbosity, *extra],
-            "coordinator.log",
+            "coordinator.log", module,
         )
         if wait:
             self.wait_coordinator()
