@@ -216,11 +216,12 @@ def coordinator_in_process(config: dict, **kw: Any) -> Iterator[Any]:
     session to publish its wake-ups and ended sweeps on); its store closed at the end."""
     import zenoh
 
-    from coordinator.service import Coordinator, collect_garbage_rarely
+    from coordinator.service import Coordinator, collect_garbage_rarely, keep_freed_memory
     from wire import protocol as p
     from wire.zconf import ZenohOptions
 
     collect_garbage_rarely()  # as in a coordinator's process
+    keep_freed_memory()
     options = ZenohOptions(mode="peer", multicast_scouting=False)
     with tempfile.TemporaryDirectory() as tmp, zenoh.open(options.to_config()) as session:
         coordinator = Coordinator(f"{tmp}/sweeps.db", options, **kw)

@@ -33,6 +33,7 @@ What the coordinator promises against faults and hostile peers:
 from __future__ import annotations
 
 import collections
+import ctypes
 import gc
 import json
 import logging
@@ -92,6 +93,34 @@ def collect_garbage_rarely() -> None:
     cycle (none is made on the way of a message) is still collected, thousands of messages later.
     """
     gc.set_threshold(GC_YOUNG, *gc.get_threshold()[1:])
+
+
+#: A coordinator process's C allocator (glibc's ``mallopt``): blocks up to MMAP_THRESHOLD bytes come
+#: from its heap, not from mappings of their own, and up to TRIM_THRESHOLD bytes freed at the heap's
+#: top are kept for the next message rather than given back (see keep_freed_memory).
+MMAP_THRESHOLD = 8 * 1024 * 1024
+TRIM_THRESHOLD = 32 * 1024 * 1024
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's malloc.h
+
+
+def keep_freed_memory() -> bool:
+    """Keep the memory a result message frees for the next one; True if the C library took it.
+
+    A message of ``MAX_BATCH`` paper-size results is a 1.5 MB payload, then its results' tables
+    decompressed (256 x 11-21 KB) and checked in chunks of 192 KB: several megabytes, all freed
+    once it is answered.  At glibc's defaults a block over 128 KB (rising to the largest freed)
+    is a fresh mapping, and more than twice that freed at the heap's top is handed back to the
+    kernel, so each message faulted its pages in anew: two minor page faults a result stored
+    (``bench/cluster.py``, 8 cores of 1 ms jobs: 79 000 in 6 s), their zeroed pages ~3 us of the
+    coordinator's loop a result.  With these settings there are none once the heap has grown to
+    a message's size (a few hundred in the same 6 s), and at most TRIM_THRESHOLD bytes more stay
+    resident after a burst of messages.  Elsewhere than glibc, the allocator keeps its own ways.
+    """
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    return bool(mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and bool(mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD))
 
 
 def steady_clock() -> Callable[[], float]:

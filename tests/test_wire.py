@@ -5,6 +5,8 @@ import dataclasses
 import gc
 import itertools
 import json
+import subprocess
+import sys
 import zlib
 
 import numpy as np
@@ -281,3 +283,36 @@ def test_a_malformed_old_form_result_is_rejected_naming_the_field(result, change
     with pytest.raises(JobError) as err:
         codec.check_wire(old)
     assert str(err.value).startswith(field)
+
+
+
+FAULTS_HOLDING_MESSAGES = """
+import resource, sys
+from coordinator.service import keep_freed_memory
+
+if sys.argv[1] == "kept":
+    assert keep_freed_memory()
+
+def message():  # a result message's payload and its 256 results' tables, held while stored, then freed
+    held = [bytes(1_500_000), *(bytes(21_000) for _ in range(256))]
+    return len(held)
+
+for _ in range(3):  # the heap grows to a message's size
+    message()
+faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(10):
+    message()
+print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults)
+"""
+
+
+def test_a_coordinator_process_takes_each_message_in_the_memory_the_last_one_freed():
+    """keep_freed_memory: the memory a message held (its 1.5 MB payload, its results' tables) serves
+    the next one, where at the C library's defaults it went back to the kernel and each message
+    faulted its pages in anew (7 MB: some 1 700 minor faults).  In processes of their own: the
+    allocator's settings are a process's."""
+    faults = {how: int(subprocess.run([sys.executable, "-c", FAULTS_HOLDING_MESSAGES, how], check=True,
+                                      capture_output=True, text=True).stdout)
+              for how in ("default", "kept")}
+    assert faults["default"] >= 10 * 1000, faults
+    assert faults["kept"] <= 100, faults
