@@ -7,8 +7,11 @@ The parts are the coordinator's handlers of each message, its reading, checking,
 leasing in Python, its queueing of the next jobs, its replies, and each SQL statement (by its
 first words); each part's *own* time is counted, the parts it calls taken out, so the parts add
 up to the thread's time (what none of them covers — the loop, the Zenoh calls between — is the
-rest).  Every half second the thread's CPU seconds so far, the results stored, and each part's
-own seconds and calls are written to FILE as JSON.  The timers cost ~1 us a call, a few per message: nothing per result.
+rest).  A statement's part is its execution up to its first row: the rows a SELECT reads after
+that count to whoever reads them (the results' attempts to "storing results", their jobs' check
+keys to "message wsweep/result").  Every half second the thread's CPU seconds so far, the
+results stored, and each part's own seconds and calls are written to FILE as JSON.  The timers
+cost ~1 us a call, a few dozen calls a message: well under 0.5 us a result.
 """
 
 from __future__ import annotations
