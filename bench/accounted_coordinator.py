@@ -8,8 +8,8 @@ leasing in Python, its queueing of the next jobs, its replies, and each SQL stat
 first words); each part's *own* time is counted, the parts it calls taken out, so the parts add
 up to the thread's time (what none of them covers — the loop, the Zenoh calls between — is the
 rest).  A statement's part is its execution up to its first row: the rows a SELECT reads after
-that count to whoever reads them (the results' attempts to "storing results", their jobs' check
-keys to "message wsweep/result").  Every half second the thread's CPU seconds so far, the
+that count to the part reading them (the results' attempts, their jobs' check keys: parts of their
+own).  Every half second the thread's CPU seconds so far, the
 results stored, and each part's own seconds and calls are written to FILE as JSON.  The timers
 cost ~1 us a call, a few dozen calls a message: well under 0.5 us a result.
 """
@@ -124,6 +124,8 @@ def account_coordinator(path: str) -> None:
     p.ResultRequest.decode = classmethod(account.timed("reading result messages", p.ResultRequest.decode.__func__))
     codec.check_results = account.timed("checking results", codec.check_results)
     Store.lease = account.timed("leasing", Store.lease)
+    Store.jobs_check_keys = account.timed("the results' jobs' check keys", Store.jobs_check_keys)
+    Store._attempts_of = account.timed("the results' attempts", Store._attempts_of)
     record_outcomes = account.timed("storing results", Store.record_outcomes)
 
     def counted(*args: Any, **kwargs: Any) -> list[Any]:
