@@ -1,11 +1,13 @@
-"""Runs a grid sweep (paper 4.2) on the store: its jobs are queued a chunk at a time.
+"""Runs a grid sweep (paper 4.2) on the store: its first chunk of jobs is queued at submission,
+and the jobs of its later points are stored as they are leased.
 
 A grid of any size is submitted at once: the sweep row records how many of
-its points have their jobs in the store (``materialized``), and the
-coordinator queues the next chunk whenever fewer jobs wait in the queue than
-its depth (:func:`queue_depth`) — in the same transaction as the count, so a
-coordinator killed at any moment carries on from the last chunk it queued.
-Neither the coordinator's memory nor the queue grows with the size of the grid.
+its points have their jobs in the store (``materialized``).  Its first
+:data:`CHUNK` points' jobs are queued with it; past those, each lease takes the
+next points' jobs straight into the store as leased (:meth:`Store.lease`, given
+:func:`points`), in the lease's transaction, so a coordinator killed at any
+moment carries on from the last point stored.  Neither the coordinator's
+memory nor the queue grows with the size of the grid.
 """
 
 from __future__ import annotations
@@ -15,25 +17,24 @@ import json
 import logging
 from typing import Any
 
-from coordinator.store import NewJob, Store
+from coordinator.store import GridPoints, NewJob, Store
 from wcore.sweep import SweepConfig
 
 log = logging.getLogger("wsweep.coordinator")
 
-#: Points queued at a time, and the least and the most queue length below which the next chunk is
-#: queued (the most: what 256 workers asking for whole leases want; no one coordinator feeds as many
-#: of the short jobs that ask so much).
+#: Points queued at submission (a grid of at most this many is all queued then: a user's small
+#: sweep is all in the store, every job to be seen, paused or cancelled, at once).
 CHUNK = 1000
+#: The least and the most queue length the coordinator counts up to (:func:`queue_depth`).
 LOW_WATER = 4000
 MAX_DEPTH = 65536
 
 
 def queue_depth(asked: int) -> int:
-    """The queue length below which the next chunk is queued: LOW_WATER, or what the live workers
-    last asked for together (``asked``: each about a batch of work, at most
-    :data:`~wire.protocol.MAX_BATCH` jobs) if that is more, up to MAX_DEPTH.  A lease is at most
-    a fair share of the queue, so a shallower queue would cut every worker's leases short, and a
-    large cluster of short jobs would wait on the coordinator's messages."""
+    """How far the coordinator counts the queued jobs (a deep queue takes milliseconds to count):
+    LOW_WATER, or what the live workers last asked for together (``asked``: each about a batch of
+    work, at most :data:`~wire.protocol.MAX_BATCH` jobs) if that is more, up to MAX_DEPTH — all
+    that a lease's fair share of the queue looks at."""
     return min(MAX_DEPTH, max(LOW_WATER, asked))
 
 
@@ -42,38 +43,36 @@ def start(store: Store, config: SweepConfig, source: str, now: float) -> int:
     with store.transaction():
         sweep_id = store.insert_sweep(config.name, config.kind, config.to_dict(), source, config.n_jobs, now,
                                       materialized=0)
-        _queue_chunk(store, config, sweep_id, 0, now)
+        last = min(config.n_points, CHUNK)
+        store.insert_jobs(sweep_id, itertools.starmap(NewJob, config.grid_jobs(0, last)), config.retries + 1, now)
+        store.set_materialized(sweep_id, last)
     return sweep_id
 
 
-def advance(store: Store, sweep: Any, config: SweepConfig, now: float, queued: int, depth: int) -> int:
-    """Queue the next chunk if the queue runs low (fewer than ``depth`` jobs, :func:`queue_depth`);
-    finish the sweep when every job ended.  Returns the number of jobs queued.
+def points(config: SweepConfig) -> GridPoints:
+    """The grid's points as :meth:`Store.lease` stores them when it leases them."""
+    return GridPoints(config.n_points, config.replicates,
+                      lambda first, last: itertools.starmap(NewJob, config.grid_jobs(first, last)),
+                      config.retries + 1)
 
-    ``queued`` is the coordinator's count of the jobs waiting, all sweeps together (counted at
-    its ticks, less those leased since and plus those queued: probing the store for it after
-    every result message cost ~0.2 ms, 7 us a job).
-    """
-    done_points = sweep["materialized"]
-    if done_points is not None and done_points < config.n_points:
-        if queued >= depth:
-            return 0
-        with store.transaction(durable=False):  # lost to a power cut, the chunk is queued again
-            return _queue_chunk(store, config, sweep["id"], done_points, now)
+
+def unstored(sweep: Any, config: SweepConfig) -> int:
+    """The jobs of a running grid's points not stored yet (none for a store's grid of before
+    ``materialized``: each of its jobs was stored at submission)."""
+    done = sweep["materialized"]
+    return 0 if done is None else max(0, config.n_points - done) * config.replicates
+
+
+def advance(store: Store, sweep: Any, config: SweepConfig, now: float) -> int:
+    """Finish the sweep when every point's jobs are stored and every job ended.  Returns the number
+    of jobs queued: none (a grid's later points are stored as they are leased)."""
+    if sweep["materialized"] is not None and sweep["materialized"] < config.n_points:
+        return 0
     if not store.has_open_jobs(sweep["id"]):
         with store.transaction():
             store.finish_sweep(sweep["id"], now)
         log.info("sweep %d (%s) finished", sweep["id"], sweep["name"])
     return 0
-
-
-def _queue_chunk(store: Store, config: SweepConfig, sweep_id: int, first: int, now: float) -> int:
-    """Inside a transaction: jobs for points first .. first+CHUNK-1, and the new count; returns the
-    number of jobs queued."""
-    last = min(config.n_points, first + CHUNK)
-    store.insert_jobs(sweep_id, itertools.starmap(NewJob, config.grid_jobs(first, last)), config.retries + 1, now)
-    store.set_materialized(sweep_id, last)
-    return (last - first) * config.replicates
 
 
 def extend(store: Store, sweep: Any, config: SweepConfig, now: float) -> tuple[int, int]:

@@ -51,7 +51,7 @@ import zenoh
 from coordinator import ga_driver, grid_driver
 from coordinator.documents import job_document, status_document, sweep_report
 from coordinator.lifecycle import SweepState
-from coordinator.store import CoordinatorLock, Store, StoreError
+from coordinator.store import CoordinatorLock, GridPoints, Store, StoreError
 from wcore import codec
 from wcore.job import Job
 from wcore.sweep import SweepConfig, parse_sweep, parse_sweep_text
@@ -344,20 +344,15 @@ class Coordinator:
         return lapsed
 
     def advance_sweeps(self) -> None:
-        """Let each running sweep queue what comes next (a grid's next chunk, a GA's next generation,
-        a study's next batch).
+        """Let each running sweep queue what comes next (a GA's next generation, a study's next
+        batch; a grid's later points are stored as they are leased) or finish.
 
         A sweep whose config or driver raises is failed with the error; the others carry on.
         """
         running = self.store.running_sweeps()
         for sweep in running:
             try:
-                config = self._config(sweep)
-                now = self.clock()
-                if sweep["kind"] == "grid":  # a chunk at a time, as deep as the workers ask
-                    queued = grid_driver.advance(self.store, sweep, config, now, self.queued, self._depth())
-                else:
-                    queued = driver(sweep["kind"]).advance(self.store, sweep, config, now)
+                queued = driver(sweep["kind"]).advance(self.store, sweep, self._config(sweep["id"]), self.clock())
                 if queued:
                     self._wake(queued)
             except StoreError:
@@ -381,11 +376,11 @@ class Coordinator:
         for sweep_id in sorted(was - self._running):
             self.session.put(p.ended_key(sweep_id), p.WAKE, congestion_control=zenoh.CongestionControl.DROP)
 
-    def _config(self, sweep: Any) -> SweepConfig:
+    def _config(self, sweep_id: int) -> SweepConfig:
         """A running sweep's parsed config, parsed once (a config that no longer validates raises)."""
-        if sweep["id"] not in self.configs:
-            self.configs[sweep["id"]] = parse_sweep(json.loads(self.store.sweep(sweep["id"])["config"]))
-        return self.configs[sweep["id"]]
+        if sweep_id not in self.configs:
+            self.configs[sweep_id] = parse_sweep(json.loads(self.store.sweep(sweep_id)["config"]))
+        return self.configs[sweep_id]
 
     def _wake(self, queued: int | None = None) -> None:
         """Jobs were queued (``queued`` of them, if known): count the queue — or add them to the
@@ -397,8 +392,25 @@ class Coordinator:
         self.wake_publisher.put(p.WAKE)
 
     def _count_queue(self) -> None:
-        """Count the queue, up to its depth: all a chunk's turn and every fair share look at."""
-        self.queued = self.store.queued_jobs(limit=self._depth())
+        """Count the queue: the queued jobs, up to the depth every fair share looks at, and the jobs
+        of the running grids' points not stored yet (each lease stores those it takes)."""
+        grids = [(sweep, self._valid_config(sweep["id"])) for sweep in self.store.running_sweeps()
+                 if sweep["kind"] == "grid"]
+        self.queued = self.store.queued_jobs(limit=self._depth()) + sum(
+            grid_driver.unstored(sweep, config) for sweep, config in grids if config is not None)
+
+    def _grid(self, sweep_id: int) -> GridPoints | None:
+        """A running sweep's points as a lease stores them (:meth:`Store.lease`): a grid's, else None."""
+        config = self._valid_config(sweep_id)
+        return grid_driver.points(config) if config is not None and config.kind == "grid" else None
+
+    def _valid_config(self, sweep_id: int) -> SweepConfig | None:
+        """:meth:`_config`, or None for a config that no longer validates (:meth:`advance_sweeps`
+        fails its sweep, saying why)."""
+        try:
+            return self._config(sweep_id)
+        except Exception:
+            return None
 
     def _depth(self) -> int:
         return grid_driver.queue_depth(self.asked_total)
@@ -434,7 +446,7 @@ class Coordinator:
         # one worker's hand.
         self._note_asked(request.worker, request.max)
         share = max(1, min(request.max, -(-self.queued // len(self.workers))))
-        leases = self.store.lease(request.worker, share, self.lease_seconds, now)
+        leases = self.store.lease(request.worker, share, self.lease_seconds, now, self._grid)
         self.queued -= len(leases)
         if leases:
             self._deadline_set(now)

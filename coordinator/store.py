@@ -20,7 +20,7 @@ import socket
 import sqlite3
 import time
 import uuid
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -188,6 +188,17 @@ class StoreError(RuntimeError):
     """The store cannot be used: missing, unreadable, locked, or from a newer schema."""
 
 
+def _round_robin(available: list[int], n: int) -> list[int]:
+    """How many of ``n`` to take from each of sources holding ``available``, one from each in turn."""
+    takes = [0] * len(available)
+    while n and any(t < a for t, a in zip(takes, available, strict=True)):
+        for k, a in enumerate(available):
+            if n and takes[k] < a:
+                takes[k] += 1
+                n -= 1
+    return takes
+
+
 def _lease_ids(n: int) -> list[str]:
     """``n`` new lease ids: 128 bits in hex each, the wall clock's milliseconds (48 bits) then 80
     random bits.  Unguessable (the 80 bits, all ``n`` drawn in one call: a fourth of the time of a
@@ -214,6 +225,16 @@ class NewJob(NamedTuple):
     spec: str
     """Its job's spec as JSON text (``SweepConfig.spec_text``)."""
     generation: int | None = None
+
+
+class GridPoints(NamedTuple):
+    """A running grid's points not stored yet, as the store leases them (:meth:`Store.lease`)."""
+
+    n_points: int
+    replicates: int
+    jobs: Callable[[int, int], Iterable[NewJob]]
+    """The jobs of points ``first`` .. ``last - 1``, each point's replicates in turn."""
+    max_attempts: int
 
 
 class Store:
@@ -331,9 +352,10 @@ class Store:
         A transaction that is not ``durable`` commits without an fsync (WAL, synchronous
         NORMAL): it survives the process being killed at any moment, and an OS crash or a
         power loss may undo it, with every such commit since the last durable one (whose fsync
-        makes the log before it durable too).  For leases, renewals, releases and queued
-        chunks, whose loss only leases or queues work again (a result under a lease the store
-        no longer knows is rejected): never for a result, which is acknowledged only once durable.
+        makes the log before it durable too).  For leases (and the grid jobs they store),
+        renewals and releases, whose loss only leases or stores work again (a result under a
+        lease the store no longer knows is rejected): never for a result, which is acknowledged
+        only once durable.
         """
         if self.db.in_transaction:
             yield from self._savepoint()
@@ -631,10 +653,17 @@ class Store:
                                                   (SweepState.RUNNING,))]
 
     def counts(self, sweep_id: int) -> dict[str, int]:
-        """Jobs of a sweep by state, every state present."""
+        """Jobs of a sweep by state, every state present.  The jobs of a running or paused grid's
+        points not stored yet (:meth:`lease` stores them as it leases them) are its queued or paused."""
         counts = dict.fromkeys((s.value for s in JobState), 0)
         for row in self.db.execute("SELECT state, COUNT(*) FROM jobs WHERE sweep_id = ? GROUP BY state", (sweep_id,)):
             counts[row[0]] = row[1]
+        sweep = self.db.execute("SELECT kind, state, total, materialized FROM sweeps WHERE id = ?",
+                                (sweep_id,)).fetchone()
+        if sweep is not None and sweep["kind"] == "grid" and sweep["materialized"] is not None:
+            waiting = {SweepState.RUNNING: JobState.QUEUED, SweepState.PAUSED: JobState.PAUSED}.get(sweep["state"])
+            if waiting is not None:
+                counts[waiting.value] += max(0, sweep["total"] - sum(counts.values()))
         return counts
 
     def has_open_jobs(self, sweep_id: int) -> bool:
@@ -655,30 +684,71 @@ class Store:
 
     # -- leases -----------------------------------------------------------------
 
-    def lease(self, worker: str, n: int, lease_seconds: float, now: float | None = None) -> list[Lease]:
+    def lease(self, worker: str, n: int, lease_seconds: float, now: float | None = None,
+              grid: Callable[[int], GridPoints | None] | None = None) -> list[Lease]:
         """Lease up to ``n`` ready jobs to ``worker``, in one transaction.
 
         Running sweeps share the workers round robin: the jobs are taken one sweep after another,
         each sweep's oldest first, the sweep that goes first turning from call to call, so a tiny
         sweep submitted behind a huge one is not starved.
+
+        A grid's points not stored yet (``grid``: a running grid sweep's, by its id) come after its
+        queued jobs: the next points' jobs are stored here, leased at once, in this transaction
+        (a point's replicates past those leased stored queued), and the sweep's ``materialized``
+        count moves past them.  So a job of a large grid is written twice (leased, then done), not
+        three times (queued in a chunk, leased, done): 11-14 us of the store a job instead of 22.
         """
         now = time.time() if now is None else now
         with self.transaction(durable=False) as db:
-            sweeps = self.running_sweep_ids()
+            sweeps = db.execute("SELECT id, materialized FROM sweeps WHERE state = ? ORDER BY id",
+                                (SweepState.RUNNING,)).fetchall()
             if sweeps:
                 self._turn = (self._turn + 1) % len(sweeps)
                 sweeps = sweeps[self._turn:] + sweeps[:self._turn]
             ready = [db.execute("SELECT id, sweep_id, spec FROM jobs INDEXED BY jobs_sweep_queue WHERE sweep_id = ?"
                                 " AND state = ? AND not_before <= ? ORDER BY id LIMIT ?",
-                                (sweep, JobState.QUEUED, now, n)).fetchall() for sweep in sweeps]
-            rows = [row for turn in itertools.zip_longest(*ready) for row in turn if row is not None][:n]
-            leases = [Lease(lease, row["id"], row["sweep_id"], row["spec"])
-                      for lease, row in zip(_lease_ids(len(rows)), rows, strict=True)]
+                                (sweep_id, JobState.QUEUED, now, n)).fetchall() for sweep_id, _ in sweeps]
+            grids = [None if grid is None or materialized is None else grid(sweep_id)
+                     for sweep_id, materialized in sweeps]
+            unstored = [0 if g is None else max(0, g.n_points - materialized) * g.replicates
+                        for (_, materialized), g in zip(sweeps, grids, strict=True)]
+            takes = _round_robin([len(rows) + u for rows, u in zip(ready, unstored, strict=True)], n)
+            picked: list[list[tuple[int, int, str]]] = []  # each sweep's (job id, sweep id, spec), in order
+            fresh: list[tuple[int, int, NewJob, int]] = []  # (job id, sweep id, job, max attempts) to store
+            next_id = None
+            for (sweep_id, materialized), rows, g, take in zip(sweeps, ready, grids, takes, strict=True):
+                items = [(row[0], row[1], row[2]) for row in rows[:take]]
+                if take > len(items):  # the rest from the grid's next points
+                    points = -(-(take - len(items)) // g.replicates)
+                    if next_id is None:
+                        next_id = db.execute("SELECT COALESCE(MAX(id), 0) + 1 FROM jobs").fetchone()[0]
+                    jobs = list(g.jobs(materialized, materialized + points))
+                    new = [(next_id + k, sweep_id, job, g.max_attempts) for k, job in enumerate(jobs)]
+                    next_id += len(jobs)
+                    fresh += new
+                    items += [(job_id, sweep_id, job.spec) for job_id, _, job, _ in new[:take - len(items)]]
+                    db.execute("UPDATE sweeps SET materialized = ? WHERE id = ?", (materialized + points, sweep_id))
+                picked.append(items)
+            rows = [item for turn in itertools.zip_longest(*picked) for item in turn if item is not None]
+            leases = [Lease(lease, job_id, sweep_id, spec)
+                      for lease, (job_id, sweep_id, spec) in zip(_lease_ids(len(rows)), rows, strict=True)]
             leased, running, deadline = JobState.LEASED.value, AttemptState.RUNNING.value, now + lease_seconds
+            by_job = {lease.job_id: lease.lease for lease in leases}
+            new_ids = {job_id for job_id, _, _, _ in fresh}
             db.executemany(
                 "UPDATE jobs SET state = ?, lease = ?, worker = ?, deadline = ?, attempts = attempts + 1,"
                 " updated = ? WHERE id = ?",
-                [(leased, lease.lease, worker, deadline, now, lease.job_id) for lease in leases],
+                [(leased, lease.lease, worker, deadline, now, lease.job_id) for lease in leases
+                 if lease.job_id not in new_ids],
+            )
+            db.executemany(
+                "INSERT INTO jobs (id, sweep_id, generation, point, replicate, params, spec, state, max_attempts,"
+                " lease, worker, deadline, attempts, updated) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                [(job_id, sweep_id, job.generation, job.point, job.replicate, job.params, job.spec,
+                  leased if job_id in by_job else JobState.QUEUED.value, max_attempts, by_job.get(job_id),
+                  worker if job_id in by_job else None, deadline if job_id in by_job else None,
+                  1 if job_id in by_job else 0, now)
+                 for job_id, sweep_id, job, max_attempts in fresh],
             )
             db.executemany(
                 "INSERT INTO attempts (lease, job_id, worker, started, outcome) VALUES (?,?,?,?,?)",

@@ -327,14 +327,13 @@ def test_a_lease_is_at_most_a_fair_share_of_the_queue(cluster):
             token.undeclare()
 
 
-def test_the_queue_holds_what_every_worker_of_a_large_cluster_asks_for(cluster):
-    """A grid is queued a chunk at a time, to a depth of what the live workers last asked for
-    together, when that is more than LOW_WATER: a lease is at most a fair share of the queue, so a
-    shallower queue would cut every lease of a large cluster short."""
+def test_every_worker_of_a_large_cluster_leases_a_fair_share_of_a_whole_large_grid(cluster):
+    """A grid's points past its first chunk count as queued, and each lease stores the jobs it takes
+    (Store.lease): 24 workers asking for MAX_BATCH jobs at once from a 10 000-job grid each get a
+    fair share of the whole grid's jobs left — MAX_BATCH until that is less — and the store holds
+    the first chunk's jobs and those leased, no more."""
     cluster.start_coordinator()
     workers = [f"many-{k}" for k in range(24)]
-    depth = len(workers) * p.MAX_BATCH
-    assert grid_driver.queue_depth(depth) == depth > grid_driver.LOW_WATER + grid_driver.CHUNK
 
     def lease(worker: str) -> int:
         answer = p.ask(cluster.session, p.KEY_LEASE, p.LeaseRequest(worker, p.MAX_BATCH).encode(), 10)
@@ -345,12 +344,17 @@ def test_the_queue_holds_what_every_worker_of_a_large_cluster_asks_for(cluster):
         wait_for(lambda: set(workers) <= set(cluster.service.status(None)["workers"]), 10, what="the tokens")
         values = [round(0.001 * k, 3) for k in range(100)]
         sweep_id = cluster.submit(tiny_grid(grid={"rewards.r1": values, "rewards.r3": values}))  # 10 000 jobs
-        assert sum(lease(worker) for worker in workers) < depth  # fair shares of the first chunks
-        wait_for(lambda: cluster.sweep_status(sweep_id)["counts"]["queued"] >= depth, 30, 0.1,
-                 what="the queue's depth")
-        time.sleep(1)  # ticks go on: the queue stops there
-        assert cluster.sweep_status(sweep_id)["counts"]["queued"] < depth + grid_driver.CHUNK
-        assert lease(workers[0]) == p.MAX_BATCH
+        assert cluster.sweep_status(sweep_id)["counts"]["queued"] == 10_000
+        shares, left = [], 10_000  # each lease a fair share of what is left: whole, until a share is less
+        for _ in workers:
+            shares.append(min(p.MAX_BATCH, -(-left // len(workers))))
+            left -= shares[-1]
+        assert [lease(worker) for worker in workers] == shares and shares[0] == p.MAX_BATCH
+        leased = sum(shares)
+        counts = cluster.sweep_status(sweep_id)["counts"]
+        assert (counts["leased"], counts["queued"]) == (leased, 10_000 - leased)
+        with Store(cluster.db, readonly=True) as store:
+            assert len(store.job_keys(sweep_id)) == leased > grid_driver.CHUNK
     finally:
         for token in tokens:
             token.undeclare()
