@@ -113,7 +113,7 @@ def keep_freed_memory() -> bool:
     kernel, so each message faulted its pages in anew: two minor page faults a result stored
     (``bench/cluster.py``, 8 cores of 1 ms jobs: 79 000 in 6 s), their zeroed pages ~3 us of the
     coordinator's loop a result.  With these settings there are none once the heap has grown to
-    a message's size (a few hundred in the same 6 s), and at most TRIM_THRESHOLD bytes more stay
+    a message's size (50 to 1 100 in the same 6 s), and at most TRIM_THRESHOLD bytes more stay
     resident after a burst of messages.  Elsewhere than glibc, the allocator keeps its own ways.
     """
     try:
