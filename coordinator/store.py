@@ -714,42 +714,43 @@ class Store:
                         for (_, materialized), g in zip(sweeps, grids, strict=True)]
             takes = _round_robin([len(rows) + u for rows, u in zip(ready, unstored, strict=True)], n)
             picked: list[list[tuple[int, int, str]]] = []  # each sweep's (job id, sweep id, spec), in order
-            fresh: list[tuple[int, int, NewJob, int]] = []  # (job id, sweep id, job, max attempts) to store
+            fresh: list[tuple[int, int, NewJob, int]] = []  # (job id, sweep id, job, max attempts): stored leased
+            left: list[tuple[int, int, NewJob, int]] = []  # the same, a point's replicates past those: queued
             next_id = None
             for (sweep_id, materialized), rows, g, take in zip(sweeps, ready, grids, takes, strict=True):
                 items = [(row[0], row[1], row[2]) for row in rows[:take]]
-                if take > len(items):  # the rest from the grid's next points
-                    points = -(-(take - len(items)) // g.replicates)
+                need = take - len(items)
+                if need:  # the rest from the grid's next points
+                    points = -(-need // g.replicates)
                     if next_id is None:
                         next_id = db.execute("SELECT COALESCE(MAX(id), 0) + 1 FROM jobs").fetchone()[0]
-                    jobs = list(g.jobs(materialized, materialized + points))
-                    new = [(next_id + k, sweep_id, job, g.max_attempts) for k, job in enumerate(jobs)]
-                    next_id += len(jobs)
-                    fresh += new
-                    items += [(job_id, sweep_id, job.spec) for job_id, _, job, _ in new[:take - len(items)]]
+                    new = [(next_id + k, sweep_id, job, g.max_attempts)
+                           for k, job in enumerate(g.jobs(materialized, materialized + points))]
+                    next_id += len(new)
+                    fresh += new[:need]
+                    left += new[need:]
+                    items += [(job_id, sweep_id, job.spec) for job_id, _, job, _ in new[:need]]
                     db.execute("UPDATE sweeps SET materialized = ? WHERE id = ?", (materialized + points, sweep_id))
                 picked.append(items)
-            rows = [item for turn in itertools.zip_longest(*picked) for item in turn if item is not None]
+            chosen = [item for turn in itertools.zip_longest(*picked) for item in turn if item is not None]
             leases = [Lease(lease, job_id, sweep_id, spec)
-                      for lease, (job_id, sweep_id, spec) in zip(_lease_ids(len(rows)), rows, strict=True)]
+                      for lease, (job_id, sweep_id, spec) in zip(_lease_ids(len(chosen)), chosen, strict=True)]
             leased, running, deadline = JobState.LEASED.value, AttemptState.RUNNING.value, now + lease_seconds
-            by_job = {lease.job_id: lease.lease for lease in leases}
-            new_ids = {job_id for job_id, _, _, _ in fresh}
+            lease_of = {lease.job_id: lease.lease for lease in leases}
             db.executemany(
                 "UPDATE jobs SET state = ?, lease = ?, worker = ?, deadline = ?, attempts = attempts + 1,"
                 " updated = ? WHERE id = ?",
-                [(leased, lease.lease, worker, deadline, now, lease.job_id) for lease in leases
-                 if lease.job_id not in new_ids],
+                [(leased, lease_of[row[0]], worker, deadline, now, row[0])
+                 for rows, take in zip(ready, takes, strict=True) for row in rows[:take]],
             )
-            db.executemany(
-                "INSERT INTO jobs (id, sweep_id, generation, point, replicate, params, spec, state, max_attempts,"
-                " lease, worker, deadline, attempts, updated) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
-                [(job_id, sweep_id, job.generation, job.point, job.replicate, job.params, job.spec,
-                  leased if job_id in by_job else JobState.QUEUED.value, max_attempts, by_job.get(job_id),
-                  worker if job_id in by_job else None, deadline if job_id in by_job else None,
-                  1 if job_id in by_job else 0, now)
-                 for job_id, sweep_id, job, max_attempts in fresh],
-            )
+            insert = ("INSERT INTO jobs (id, sweep_id, generation, point, replicate, params, spec, state, max_attempts,"
+                      " lease, worker, deadline, attempts, updated) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)")
+            db.executemany(insert, [(job_id, sweep_id, job.generation, job.point, job.replicate, job.params, job.spec,
+                                     leased, max_attempts, lease_of[job_id], worker, deadline, 1, now)
+                                    for job_id, sweep_id, job, max_attempts in fresh])
+            db.executemany(insert, [(job_id, sweep_id, job.generation, job.point, job.replicate, job.params, job.spec,
+                                     JobState.QUEUED.value, max_attempts, None, None, None, 0, now)
+                                    for job_id, sweep_id, job, max_attempts in left])
             db.executemany(
                 "INSERT INTO attempts (lease, job_id, worker, started, outcome) VALUES (?,?,?,?,?)",
                 [(lease.lease, lease.job_id, worker, now, running) for lease in leases],
