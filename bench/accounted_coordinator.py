@@ -7,7 +7,7 @@ The parts are the coordinator's handlers of each message, its reading, checking,
 leasing in Python, its queueing of the next jobs, its replies, and each SQL statement (by its
 first words); each part's *own* time is counted, the parts it calls taken out, so the parts add
 up to the thread's time (what none of them covers — the loop, the Zenoh calls between — is the
-rest).  A statement's part is its execution up to its first row: the rows a SELECT reads after
+rest).  A statement's part is its execution up to its first row: the rows a query reads after
 that count to the part reading them (the results' attempts, their jobs' check keys: parts of their
 own).  Every half second the thread's CPU seconds so far, the
 results stored, and each part's own seconds and calls are written to FILE as JSON.  The timers

@@ -34,9 +34,11 @@ def lease(store: Store, configs: dict, n: int, worker: str = "w"):
     return store.lease(worker, n, 30.0, 1.0, lambda sweep_id: grid_driver.points(configs[sweep_id]))
 
 
-def rows(store: Store, sweep_id: int) -> list:
-    return store.db.execute("SELECT id, point, replicate, params, spec, state, lease, worker, attempts FROM jobs"
-                            " WHERE sweep_id = ? ORDER BY id", (sweep_id,)).fetchall()
+def rows(store: Store, sweep_id: int) -> list[dict]:
+    """The sweep's jobs in the order of their ids, each as its columns."""
+    columns = store.columns("jobs")
+    return [row for row in (dict(zip(columns, values, strict=True)) for values in store.snapshot()["jobs"])
+            if row["sweep_id"] == sweep_id]
 
 
 def test_a_grids_later_points_are_stored_leased_as_a_lease_takes_them(store, config):
@@ -56,7 +58,7 @@ def test_a_grids_later_points_are_stored_leased_as_a_lease_takes_them(store, con
     assert [(r["id"], r["lease"], r["worker"], r["attempts"]) for r in stored[:3]] == [
         (f.job_id, f.lease, "w", 1) for f in fresh]
     assert [f.spec for f in fresh] == [j.spec for j in expected[:3]]
-    attempts = {row[0] for row in store.db.execute("SELECT lease FROM attempts")}
+    attempts = {row["lease"] for row in store.attempts()}
     assert {f.lease for f in queued + fresh} == attempts
 
     # The counts a user sees: the points not stored yet are queued (paused, once the sweep is).
